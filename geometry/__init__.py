@@ -18,6 +18,7 @@ from geometry.exchanger import (
     tube_rows,
     velocity_areas,
 )
+from geometry.mesh import export_stl, fluid_mesh, mesh_volume, wall_mesh
 from geometry.primitives import bounding_box, wall_specs
 
 __all__ = [
@@ -29,10 +30,14 @@ __all__ = [
     "Tube",
     "available_presets",
     "bounding_box",
+    "export_stl",
+    "fluid_mesh",
     "geometry_from_dict",
     "load_exchanger",
+    "mesh_volume",
     "tape_to_z",
     "tube_rows",
     "velocity_areas",
+    "wall_mesh",
     "wall_specs",
 ]
