@@ -1,0 +1,25 @@
+"""The per-material-pair parameter struct the contact laws read."""
+
+from __future__ import annotations
+
+import taichi as ti
+
+from taichi_dem.materials import PairTable
+
+
+def pair_params_type(fp):
+    """Taichi struct type of one material pair's constants, in precision ``fp``.
+
+    Members: ``e_star`` E* [Pa], ``g_star`` G* [Pa], ``beta`` damping ratio (≤ 0),
+    ``mu_s`` sliding friction, ``mu_r`` rolling friction, ``eta_r`` rolling damping ratio,
+    ``defined`` 1 if an Interaction was given for the pair.
+    """
+    return ti.types.struct(
+        e_star=fp, g_star=fp, beta=fp, mu_s=fp, mu_r=fp, eta_r=fp, defined=ti.i32
+    )
+
+
+def fill_pair_field(field, table: PairTable) -> None:
+    """Write the constants of ``table`` into a (n_materials, n_materials) struct field."""
+    for (i, j), row in table.rows().items():
+        field[i, j] = dict(row, defined=1)

@@ -1,0 +1,57 @@
+"""Taichi initialisation in one place: backend and floating-point precision.
+
+Taichi has one global runtime per process. :func:`ensure` initialises it on first use and
+re-initialises only when a different backend or precision is requested (which invalidates
+fields created before, so a process normally uses one setting).
+"""
+
+from __future__ import annotations
+
+import taichi as ti
+
+from taichi_dem.errors import ConfigError
+
+ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gpu": "gpu"}
+PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
+
+_current: tuple[str, str] | None = None
+
+
+def ensure(arch: str = "cpu", precision: str = "f32") -> None:
+    """Initialise Taichi for ``arch`` and ``precision`` unless it already is.
+
+    Parameters
+    ----------
+    arch : {"cpu", "cuda", "vulkan", "metal", "gpu"}
+        Backend. ``cpu`` is the default everywhere; a GPU backend that is not available
+        makes Taichi fall back to the CPU (Taichi prints a warning).
+    precision : {"f32", "f64"}
+        Default floating-point type of all fields and kernel arithmetic.
+    """
+    global _current
+    if arch not in ARCHS:
+        raise ConfigError(f"arch must be one of {sorted(ARCHS)}, got {arch!r}")
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+    if _current == (arch, precision):
+        return
+    if _current is not None:
+        ti.reset()
+    ti.init(
+        arch=getattr(ti, ARCHS[arch]),
+        default_fp=PRECISIONS[precision],
+        default_ip=ti.i32,
+        offline_cache=True,
+        log_level=ti.WARN,
+    )
+    _current = (arch, precision)
+
+
+def current() -> tuple[str, str] | None:
+    """The (arch, precision) Taichi is initialised with, or None."""
+    return _current
+
+
+def actual_arch() -> str:
+    """Name of the backend Taichi really runs on (after any fallback)."""
+    return str(ti.lang.impl.current_cfg().arch).split(".")[-1]

@@ -1,0 +1,546 @@
+"""The Simulation: particles, walls, contact laws and the time loop.
+
+One step (velocity Verlet, kick–drift–kick, for translation and rotation of spheres)::
+
+    v += ½ Δt F/m,  ω += ½ Δt T/I,  x += Δt v        (kick–drift)
+    rebuild neighbour lists if any particle moved more than skin/2
+    F = m g + Σ walls + Σ neighbours,  T likewise     (one kernel, per particle, no atomics)
+    v += ½ Δt F/m,  ω += ½ Δt T/I                    (kick), then outlet discharge
+
+Second order for the conservative part; damping forces use the half-step velocity, as in
+LAMMPS and LIGGGHTS. Default Δt = 0.2 T_R (Rayleigh time of the smallest particle); a Δt
+above 0.5 T_R is refused.
+"""
+
+
+import time as _time
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem import runtime
+from taichi_dem.contact import get_law
+from taichi_dem.contact.params import fill_pair_field, pair_params_type
+from taichi_dem.errors import ConfigError, SimulationError
+from taichi_dem.materials import Interaction, Material, PairTable, rayleigh_time_step
+from taichi_dem.neighbors import NeighborGrid
+from taichi_dem.state import ParticleState
+from taichi_dem.wallset import WallSet
+
+#: default time step as a fraction of the Rayleigh time (DEM practice: 0.1–0.3)
+DT_SAFETY = 0.2
+#: largest accepted time step as a fraction of the Rayleigh time
+DT_LIMIT = 0.5
+
+
+@ti.func
+def _rotate_into_plane(h, n):
+    """Project a history vector onto the plane normal to n, keeping its length."""
+    mag = h.norm()
+    hp = h - h.dot(n) * n
+    mp = hp.norm()
+    out = hp
+    if mp > 0.0:
+        out = hp * (mag / mp)
+    return out
+
+
+@ti.data_oriented
+class Simulation:
+    """A DEM simulation of spheres among analytic walls.
+
+    Parameters
+    ----------
+    materials : list of Material
+        Particle and wall materials.
+    interactions : list of Interaction
+        Coefficients for each pair of materials that can touch (particle–particle and
+        particle–wall); a missing pair is an error.
+    walls : list of Plane, Cylinder, Slot
+    gravity : 3-vector [m/s²]
+    dt : float or None
+        Time step [s]. None: ``DT_SAFETY`` × Rayleigh time of the smallest particle, fixed at
+        the first run. A value above ``DT_LIMIT`` × Rayleigh time is refused.
+    capacity : int
+        Maximum number of particles alive at once.
+    arch : {"cpu", "cuda", "vulkan", "metal"}
+    precision : {"f32", "f64"}
+    contact_model : str
+        Name in :data:`taichi_dem.contact.NORMAL_TANGENTIAL` (``"hertz_mindlin"``).
+    rolling_model : str
+        Name in :data:`taichi_dem.contact.ROLLING`: ``"none"``, ``"constant_torque"`` (type A)
+        or ``"epsd"`` (type C, default).
+    skin : float or None
+        Verlet skin [m]; None: 0.25 × the largest diameter (fixed at the first run).
+    domain : ((x0, y0, z0), (x1, y1, z1)) or None
+        If given, a particle leaving this box stops the run (escaped particle).
+    max_neighbors : int
+        Initial neighbour slots per particle (the lists grow when needed).
+    max_wall_contacts : int
+        Wall contacts a particle may have at once (fails loudly when exceeded).
+    check_interval : int
+        Steps between NaN / escape checks.
+    """
+
+    def __init__(
+        self,
+        materials: list[Material],
+        interactions: list[Interaction],
+        walls: list | tuple = (),
+        gravity=(0.0, 0.0, -9.81),
+        dt: float | None = None,
+        capacity: int = 1000,
+        arch: str = "cpu",
+        precision: str = "f32",
+        contact_model: str = "hertz_mindlin",
+        rolling_model: str = "epsd",
+        skin: float | None = None,
+        domain=None,
+        max_neighbors: int = 16,
+        max_wall_contacts: int = 6,
+        check_interval: int = 100,
+    ):
+        runtime.ensure(arch, precision)
+        self.arch, self.precision = arch, precision
+        self.fp = runtime.PRECISIONS[precision]
+        self.table = PairTable(list(materials), list(interactions))
+        self.contact_model, self.rolling_model = contact_model, rolling_model
+        self._law = get_law("normal_tangential", contact_model)
+        self._rolling = get_law("rolling", rolling_model)
+        if dt is not None and not dt > 0:
+            raise ConfigError(f"dt must be > 0 s, got {dt}")
+        self._dt_requested = dt
+        self.dt: float | None = None
+        if skin is not None and not skin >= 0:
+            raise ConfigError(f"skin must be >= 0 m, got {skin}")
+        self._skin_requested = skin
+        if check_interval < 1:
+            raise ConfigError(f"check_interval must be >= 1, got {check_interval}")
+        self.check_interval = int(check_interval)
+        self.domain = None
+        if domain is not None:
+            lo, hi = (np.asarray(domain[0], float), np.asarray(domain[1], float))
+            if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+                raise ConfigError(f"domain must be ((x0,y0,z0),(x1,y1,z1)) with x1 > x0 etc., got {domain}")
+            self.domain = (lo, hi)
+
+        self.walls = WallSet(list(walls), self.table.index, self.fp)
+        for w in self.walls.ordered:
+            self.table.material(w.material)
+        self.particles = ParticleState(capacity, self.fp)
+        self.capacity = self.particles.capacity
+
+        nm = len(self.table.materials)
+        self.pair = pair_params_type(self.fp).field(shape=(nm, nm))
+        fill_pair_field(self.pair, self.table)
+        self.wall_mat = ti.field(ti.i32, shape=max(1, self.walls.count))
+        for k, m in enumerate(self.walls.materials):
+            self.wall_mat[k] = m
+        self.gravity = ti.Vector.field(3, self.fp, shape=())
+        self.gravity[None] = np.asarray(gravity, float)
+
+        self.n_wall_slots = max(1, min(self.walls.count, int(max_wall_contacts)))
+        vec3 = ti.types.vector(3, self.fp)
+        shape = (self.capacity, self.n_wall_slots)
+        self.ws_id = ti.field(ti.i32, shape=shape)
+        self.ws_ft, self.ws_mr = vec3.field(shape=shape), vec3.field(shape=shape)
+        self.ws_id.fill(-1)
+
+        self.max_disp = ti.field(self.fp, shape=())
+        self.flags = ti.field(ti.i32, shape=4)  # 0 wall-slot overflow, 1 first NaN, 2 first escape
+        self.rm_count = ti.field(ti.i32, shape=())
+        self.rm_id = ti.field(ti.i32, shape=self.capacity)
+        self.rm_tag = ti.field(ti.i32, shape=self.capacity)
+        self.rm_slot = ti.field(ti.i32, shape=self.capacity)
+        self.rm_time = ti.field(ti.f64, shape=self.capacity)
+        self.rm_mass = ti.field(ti.f64, shape=self.capacity)
+
+        self._max_neighbors = int(max_neighbors)
+        self.grid: NeighborGrid | None = None
+        self._need_build = True
+        self._forces_valid = False
+        self._r_max = 0.0
+        self._r_min_by_mat: dict[int, float] = {}
+        self._discharged: list[np.ndarray] = []
+        self.time = 0.0
+        self.steps = 0
+        self.timings = {"build": 0.0, "forces": 0.0, "integrate": 0.0, "checks": 0.0}
+
+    # ------------------------------------------------------------------ particles
+    def add_particles(self, position, radius, material: str, velocity=None, angular_velocity=None,
+                      tag=None) -> np.ndarray:
+        """Add spheres of one material in free slots; returns their indices.
+
+        ``radius`` is a scalar or one value per particle (polydisperse); ``tag`` is an integer
+        per particle kept for colouring and tracking.
+        """
+        mat = self.table.material(material)
+        mid = self.table.index[material]
+        for w in self.walls.ordered:
+            self.table.require(material, w.material)
+        self.table.require(material, material)
+        rad = np.asarray(radius, dtype=float)
+        if self.dt is not None:
+            t_r = rayleigh_time_step(float(np.min(rad)), mat)
+            if self.dt > DT_LIMIT * t_r:
+                raise ConfigError(
+                    f"dt = {self.dt:.4g} s exceeds the stable limit {DT_LIMIT} × Rayleigh time = "
+                    f"{DT_LIMIT * t_r:.4g} s for the new particles (radius {float(np.min(rad)):.4g} m)"
+                )
+        idx = self.particles.add(position, radius, mat.density, mid, velocity, angular_velocity, tag)
+        if len(idx):
+            self._reset_wall_slots(idx)
+            self._r_max = max(self._r_max, float(np.max(rad)))
+            self._r_min_by_mat[mid] = min(self._r_min_by_mat.get(mid, np.inf), float(np.min(rad)))
+            self._need_build = True
+            self._forces_valid = False
+        return idx
+
+    def remove_particles(self, indices) -> None:
+        """Deactivate particles (their slots become free for later additions)."""
+        self.particles.remove(indices)
+        self._forces_valid = False
+
+    @ti.kernel
+    def _reset_wall_slots_k(self, idx: ti.types.ndarray()):
+        for k in range(idx.shape[0]):
+            for s in range(self.n_wall_slots):
+                self.ws_id[idx[k], s] = -1
+                self.ws_ft[idx[k], s] = ti.Vector([0.0, 0.0, 0.0])
+                self.ws_mr[idx[k], s] = ti.Vector([0.0, 0.0, 0.0])
+
+    def _reset_wall_slots(self, idx: np.ndarray) -> None:
+        self._reset_wall_slots_k(np.ascontiguousarray(idx, dtype=np.int32))
+
+    # ------------------------------------------------------------------ time step
+    def rayleigh_time(self) -> float:
+        """Smallest Rayleigh time over the particles added so far [s]."""
+        if not self._r_min_by_mat:
+            raise ConfigError("no particles: the Rayleigh time step needs at least one particle")
+        return min(rayleigh_time_step(r, self.table.materials[m]) for m, r in self._r_min_by_mat.items())
+
+    def _resolve(self) -> None:
+        if self.dt is None:
+            t_r = self.rayleigh_time()
+            if self._dt_requested is None:
+                self.dt = DT_SAFETY * t_r
+            else:
+                if self._dt_requested > DT_LIMIT * t_r:
+                    raise ConfigError(
+                        f"dt = {self._dt_requested:.4g} s exceeds the stable limit {DT_LIMIT} × Rayleigh "
+                        f"time = {DT_LIMIT * t_r:.4g} s (T_R = {t_r:.4g} s); use dt <= {DT_LIMIT * t_r:.4g}"
+                    )
+                self.dt = float(self._dt_requested)
+        if self.grid is None:
+            skin = self._skin_requested
+            if skin is None:
+                skin = 0.25 * 2.0 * self._r_max
+            self.grid = NeighborGrid(self.particles, self.fp, skin, self._max_neighbors)
+
+    # ------------------------------------------------------------------ kernels
+    @ti.func
+    def _resolve_contact(self, delta, n, vi, vj, wi, wj, li, lj, r_star, m_star, i_roll, p, ft_old, mr_old, dt):
+        """Force and torque on body i from one contact, and the updated histories."""
+        vc = vi - vj + (li * wi + lj * wj).cross(n)
+        rate = vc.dot(n)  # dδ/dt > 0 approaching (n points from i to j)
+        vt = vc - rate * n
+        ft0 = _rotate_into_plane(ft_old, n)
+        mr0 = _rotate_into_plane(mr_old, n)
+        fn, ft, ft_hist, kn = self._law(delta, rate, vt, ft0, r_star, m_star, p, dt)
+        wrel = wi - wj
+        wr = wrel - wrel.dot(n) * n
+        mr, mr_hist = self._rolling(wr, mr0, fn, kn, r_star, i_roll, p, dt)
+        force = -fn * n + ft
+        torque = li * n.cross(ft) + mr
+        return force, torque, ft_hist, mr_hist
+
+    @ti.func
+    def _wall_contact(self, i, wid, delta, n, dt):
+        st = self.particles
+        found, free = -1, -1
+        for s in range(self.n_wall_slots):
+            if self.ws_id[i, s] == wid:
+                found = s
+            elif self.ws_id[i, s] == -1 and free == -1:
+                free = s
+        f = ti.Vector([0.0, 0.0, 0.0])
+        t = ti.Vector([0.0, 0.0, 0.0])
+        if delta > 0.0:
+            s = found
+            if s == -1:
+                s = free
+                if s == -1:
+                    self.flags[0] = 1
+                else:
+                    self.ws_id[i, s] = wid
+                    self.ws_ft[i, s] = ti.Vector([0.0, 0.0, 0.0])
+                    self.ws_mr[i, s] = ti.Vector([0.0, 0.0, 0.0])
+            if s >= 0:
+                r = st.radius[i]
+                m = st.mass[i]
+                p = self.pair[st.material[i], self.wall_mat[wid]]
+                zero = ti.Vector([0.0, 0.0, 0.0])
+                f, t, fh, mh = self._resolve_contact(
+                    delta, n, st.vel[i], zero, st.omega[i], zero, r - delta, 0.0, r, m,
+                    st.inertia[i] + m * r * r, p, self.ws_ft[i, s], self.ws_mr[i, s], dt)
+                self.ws_ft[i, s] = fh
+                self.ws_mr[i, s] = mh
+        elif found >= 0:
+            self.ws_id[i, found] = -1
+            self.ws_ft[i, found] = ti.Vector([0.0, 0.0, 0.0])
+            self.ws_mr[i, found] = ti.Vector([0.0, 0.0, 0.0])
+        return f, t
+
+    @ti.kernel
+    def _forces(self, n: ti.i32, L: ti.template(), dt: float):
+        st = self.particles
+        wl = self.walls
+        for i in range(n):
+            if st.active[i] == 1:
+                f = st.mass[i] * self.gravity[None]
+                t = ti.Vector([0.0, 0.0, 0.0])
+                pi = st.pos[i]
+                ri = st.radius[i]
+                # walls (ids: planes, cylinders, slots)
+                for k in range(wl.n_planes):
+                    d, nv = wl.plane_gap(k, pi, ri)
+                    df, dt_ = self._wall_contact(i, k, d, nv, dt)
+                    f += df
+                    t += dt_
+                for k in range(wl.n_cyl):
+                    d, nv = wl.cylinder_gap(k, pi, ri)
+                    df, dt_ = self._wall_contact(i, wl.n_planes + k, d, nv, dt)
+                    f += df
+                    t += dt_
+                for k in range(wl.n_slots):
+                    d, nv = wl.slot_gap(k, pi, ri)
+                    df, dt_ = self._wall_contact(i, wl.n_planes + wl.n_cyl + k, d, nv, dt)
+                    f += df
+                    t += dt_
+                # particles
+                mi = st.mass[i]
+                for a in range(L.count[i]):
+                    j = L.j[i, a]
+                    touching = False
+                    if st.active[j] == 1:
+                        dvec = st.pos[j] - pi
+                        dist = dvec.norm()
+                        rj = st.radius[j]
+                        delta = ri + rj - dist
+                        if delta > 0.0 and dist > 0.0:
+                            touching = True
+                            nv = dvec / dist
+                            mj = st.mass[j]
+                            r_star = ri * rj / (ri + rj)
+                            m_star = mi * mj / (mi + mj)
+                            ii = st.inertia[i] + mi * ri * ri
+                            ij = st.inertia[j] + mj * rj * rj
+                            i_roll = ii * ij / (ii + ij)
+                            p = self.pair[st.material[i], st.material[j]]
+                            df, dt_, fh, mh = self._resolve_contact(
+                                delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
+                                ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
+                                L.ft[i, a], L.mr[i, a], dt)
+                            L.ft[i, a] = fh
+                            L.mr[i, a] = mh
+                            f += df
+                            t += dt_
+                    if not touching:
+                        L.ft[i, a] = ti.Vector([0.0, 0.0, 0.0])
+                        L.mr[i, a] = ti.Vector([0.0, 0.0, 0.0])
+                st.force[i] = f
+                st.torque[i] = t
+
+    @ti.kernel
+    def _kick_drift(self, n: ti.i32, dt: float):
+        st = self.particles
+        self.max_disp[None] = 0.0
+        for i in range(n):
+            if st.active[i] == 1:
+                st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
+                st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
+                st.pos[i] += dt * st.vel[i]
+                ti.atomic_max(self.max_disp[None], (st.pos[i] - st.pos_build[i]).norm())
+
+    @ti.kernel
+    def _kick_discharge(self, n: ti.i32, dt: float, t_now: ti.f64):
+        st = self.particles
+        for i in range(n):
+            if st.active[i] == 1:
+                st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
+                st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
+                for k in range(self.walls.n_slots):
+                    if st.active[i] == 1 and self.walls.slot_discharges(k, st.pos[i], st.radius[i]) == 1:
+                        st.active[i] = 0
+                        m = ti.atomic_add(self.rm_count[None], 1)
+                        if m < self.capacity:
+                            self.rm_id[m] = i
+                            self.rm_tag[m] = st.tag[i]
+                            self.rm_slot[m] = k
+                            self.rm_time[m] = t_now
+                            self.rm_mass[m] = st.mass[i]
+
+    @ti.kernel
+    def _check_k(self, n: ti.i32, use_domain: ti.i32, lo: ti.types.vector(3, ti.f64),
+                 hi: ti.types.vector(3, ti.f64)):
+        st = self.particles
+        for i in range(n):
+            if st.active[i] == 1:
+                p = st.pos[i]
+                v = st.vel[i]
+                w = st.omega[i]
+                bad = False
+                for d in ti.static(range(3)):
+                    if not (ti.abs(p[d]) < 1e30 and ti.abs(v[d]) < 1e30 and ti.abs(w[d]) < 1e30):
+                        bad = True  # NaN compares false
+                if bad:
+                    ti.atomic_min(self.flags[1], i)
+                elif use_domain == 1:
+                    for d in ti.static(range(3)):
+                        if p[d] < lo[d] or p[d] > hi[d]:
+                            ti.atomic_min(self.flags[2], i)
+
+    # ------------------------------------------------------------------ running
+    def _setup(self) -> None:
+        self._resolve()
+        if self._need_build:
+            self._build()
+        if not self._forces_valid:
+            # initial forces with zero history increment: repeated setups do not advance history
+            self._forces(self.particles.high, self.grid.cur, 0.0)
+            self._forces_valid = True
+
+    def _build(self) -> None:
+        t0 = _time.perf_counter()
+        self.grid.build(self._r_max)
+        self._need_build = False
+        self.timings["build"] += _time.perf_counter() - t0
+
+    def step(self) -> None:
+        """Advance one time step."""
+        dt = self.dt
+        n = self.particles.high
+        self._kick_drift(n, dt)
+        if self.max_disp[None] > 0.5 * self.grid.skin:
+            self._build()
+        self._forces(n, self.grid.cur, dt)
+        self.time += dt
+        self._kick_discharge(n, dt, self.time)
+        self.steps += 1
+
+    def run(self, steps: int | None = None, duration: float | None = None, callback=None,
+            callback_interval: int = 0) -> None:
+        """Advance ``steps`` time steps, or ``duration`` seconds of simulated time.
+
+        ``callback(sim)`` is called every ``callback_interval`` steps (0: never). NaN state,
+        an escaped particle or an overflowing buffer raise :class:`SimulationError` after
+        the outputs the caller has written are left as they are.
+        """
+        if (steps is None) == (duration is None):
+            raise ConfigError("run() needs exactly one of steps= or duration=")
+        self._setup()
+        if duration is not None:
+            if duration < 0:
+                raise ConfigError(f"duration must be >= 0 s, got {duration}")
+            steps = int(round(duration / self.dt))
+        if steps < 0:
+            raise ConfigError(f"steps must be >= 0, got {steps}")
+        t0 = _time.perf_counter()
+        for s in range(1, steps + 1):
+            self.step()
+            if s % self.check_interval == 0 or s == steps:
+                self.check()
+            if callback is not None and callback_interval > 0 and s % callback_interval == 0:
+                callback(self)
+        ti.sync()
+        self.timings["integrate"] += _time.perf_counter() - t0
+
+    def check(self) -> None:
+        """Raise SimulationError on NaN, escaped particles or a wall-slot overflow."""
+        t0 = _time.perf_counter()
+        cap = self.capacity
+        self.flags[1] = cap
+        self.flags[2] = cap
+        use = self.domain is not None
+        lo, hi = self.domain if use else (np.zeros(3), np.zeros(3))
+        self._check_k(self.particles.high, int(use), lo, hi)
+        self._drain()
+        f = self.flags.to_numpy()
+        self.timings["checks"] += _time.perf_counter() - t0
+        if f[1] < cap:
+            i = int(f[1])
+            raise SimulationError(
+                f"non-finite state at t = {self.time:.6g} s (step {self.steps}), particle {i}: "
+                f"position {self.particles.pos[i].to_numpy()}, velocity {self.particles.vel[i].to_numpy()}; "
+                f"the time step dt = {self.dt:.4g} s may be too large for the stiffness or speeds"
+            )
+        if f[2] < cap:
+            i = int(f[2])
+            raise SimulationError(
+                f"particle {i} escaped the domain {self.domain[0].tolist()}–{self.domain[1].tolist()} m "
+                f"at t = {self.time:.6g} s (step {self.steps}); position {self.particles.pos[i].to_numpy()}"
+            )
+        if f[0]:
+            raise SimulationError(
+                f"a particle touched more than max_wall_contacts = {self.n_wall_slots} walls at once; "
+                "construct the Simulation with a larger max_wall_contacts"
+            )
+
+    def _drain(self) -> None:
+        m = int(self.rm_count[None])
+        if m == 0:
+            return
+        if m > self.capacity:
+            raise SimulationError(f"discharge log overflow: {m} removals > capacity {self.capacity}")
+        rec = np.zeros(m, dtype=[("id", "i4"), ("tag", "i4"), ("slot", "i4"), ("time", "f8"), ("mass", "f8")])
+        rec["id"] = self.rm_id.to_numpy()[:m]
+        rec["tag"] = self.rm_tag.to_numpy()[:m]
+        rec["slot"] = self.rm_slot.to_numpy()[:m]
+        rec["time"] = self.rm_time.to_numpy()[:m]
+        rec["mass"] = self.rm_mass.to_numpy()[:m]
+        rec.sort(order=["time", "id"])
+        self._discharged.append(rec)
+        self.rm_count[None] = 0
+
+    def discharged(self) -> np.ndarray:
+        """Particles removed through open slots since the last call: id, tag, slot, time, mass."""
+        self._drain()
+        out = (np.concatenate(self._discharged) if self._discharged else
+               np.zeros(0, dtype=[("id", "i4"), ("tag", "i4"), ("slot", "i4"), ("time", "f8"), ("mass", "f8")]))
+        self._discharged = []
+        return out
+
+    # ------------------------------------------------------------------ control & output
+    def set_gate(self, name: str = "outlet", open: bool = True) -> None:
+        """Open or close the gate of the slot called ``name``."""
+        self.walls.set_open(name, open)
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Numpy copies of the particle arrays over all slots (see ``active``)."""
+        s = self.particles.to_numpy()
+        s["id"] = np.arange(self.capacity)
+        return s
+
+    def kinetic_energy(self) -> float:
+        """Translational + rotational kinetic energy of the active particles [J]."""
+        s = self.particles.to_numpy()
+        a = s["active"]
+        m = s["mass"][a]
+        inertia = 0.4 * m * s["radius"][a] ** 2
+        return float(0.5 * np.sum(m * np.sum(s["velocity"][a] ** 2, 1))
+                     + 0.5 * np.sum(inertia * np.sum(s["angular_velocity"][a] ** 2, 1)))
+
+    @property
+    def n_active(self) -> int:
+        return self.particles.count()
+
+    def memory_bytes_per_particle(self) -> int:
+        """State + pair lists + wall slots, bytes per particle slot."""
+        fs = 4 if self.precision == "f32" else 8
+        grid = self.grid.bytes_per_particle if self.grid is not None else 0
+        return ParticleState.BYTES_PER_PARTICLE[self.precision] + grid + self.n_wall_slots * (4 + 6 * fs)
+
+    def __repr__(self) -> str:
+        return (f"Simulation(particles={self.n_active}/{self.capacity}, walls={self.walls.count}, "
+                f"t={self.time:.6g} s, dt={self.dt}, arch={self.arch}, precision={self.precision})")
+

@@ -1,0 +1,187 @@
+"""Taichi storage and contact geometry of the analytic walls (see :mod:`taichi_dem.walls`)."""
+
+
+import numpy as np
+import taichi as ti
+
+from taichi_dem.walls import Cylinder, Plane, Slot
+
+
+@ti.data_oriented
+class WallSet:
+    """All walls of a simulation, grouped by kind, with a global wall id per wall.
+
+    Ids run planes first, then cylinders, then slots; ``names[id]`` and ``materials[id]``
+    give each wall's name and material id.
+    """
+
+    def __init__(self, walls: list, material_index: dict[str, int], fp):
+        self.planes = [w for w in walls if isinstance(w, Plane)]
+        self.cylinders = [w for w in walls if isinstance(w, Cylinder)]
+        self.slots = [w for w in walls if isinstance(w, Slot)]
+        unknown = [w for w in walls if not isinstance(w, (Plane, Cylinder, Slot))]
+        if unknown:
+            raise TypeError(f"walls must be Plane, Cylinder or Slot, got {unknown[0]!r}")
+        self.n_planes, self.n_cyl, self.n_slots = len(self.planes), len(self.cylinders), len(self.slots)
+        self.count = self.n_planes + self.n_cyl + self.n_slots
+        self.ordered = self.planes + self.cylinders + self.slots
+        self.names = [w.name or f"{type(w).__name__.lower()}{k}" for k, w in enumerate(self.ordered)]
+        self.materials = [material_index[w.material] for w in self.ordered]
+        vec3 = ti.types.vector(3, fp)
+
+        n = max(1, self.n_planes)
+        self.pl_point, self.pl_normal = vec3.field(shape=n), vec3.field(shape=n)
+        self.pl_u, self.pl_v = vec3.field(shape=n), vec3.field(shape=n)
+        self.pl_half = ti.types.vector(2, fp).field(shape=n)
+        self.pl_bounded = ti.field(ti.i32, shape=n)
+        for k, w in enumerate(self.planes):
+            p, nn, u, v = w.frame()
+            self.pl_point[k], self.pl_normal[k], self.pl_u[k], self.pl_v[k] = p, nn, u, v
+            self.pl_bounded[k] = int(w.half_size is not None)
+            self.pl_half[k] = w.half_size if w.half_size is not None else (0.0, 0.0)
+
+        n = max(1, self.n_cyl)
+        self.cy_center, self.cy_axis = vec3.field(shape=n), vec3.field(shape=n)
+        self.cy_radius, self.cy_half_len = ti.field(fp, shape=n), ti.field(fp, shape=n)
+        self.cy_inside = ti.field(ti.i32, shape=n)
+        for k, w in enumerate(self.cylinders):
+            a = np.asarray(w.axis, float)
+            self.cy_center[k], self.cy_axis[k] = w.center, a / np.linalg.norm(a)
+            self.cy_radius[k], self.cy_half_len[k] = w.radius, 0.5 * w.length
+            self.cy_inside[k] = int(w.inside)
+
+        n = max(1, self.n_slots)
+        self.sl_point, self.sl_normal = vec3.field(shape=n), vec3.field(shape=n)
+        self.sl_u, self.sl_v = vec3.field(shape=n), vec3.field(shape=n)
+        self.sl_half = ti.types.vector(2, fp).field(shape=n)
+        self.sl_open, self.sl_floor = ti.field(ti.i32, shape=n), ti.field(ti.i32, shape=n)
+        for k, w in enumerate(self.slots):
+            p, nn, u, v = w.frame()
+            self.sl_point[k], self.sl_normal[k], self.sl_u[k], self.sl_v[k] = p, nn, u, v
+            self.sl_half[k] = (0.5 * w.width, 0.5 * w.length)
+            self.sl_open[k], self.sl_floor[k] = int(w.open), int(w.floor)
+
+    # -- host-side control -------------------------------------------------------------
+    def slot_index(self, name: str) -> int:
+        for k, w in enumerate(self.slots):
+            if w.name == name:
+                return k
+        raise KeyError(f"no slot named {name!r}; slots: {[w.name for w in self.slots]}")
+
+    def set_open(self, name: str, is_open: bool) -> None:
+        self.sl_open[self.slot_index(name)] = int(is_open)
+
+    def is_open(self, name: str) -> bool:
+        return bool(self.sl_open[self.slot_index(name)])
+
+    # -- contact geometry: (overlap δ, unit normal from particle centre to the wall) -----
+    @ti.func
+    def _rect_gap(self, rel, r, normal, u, v, hu, hv):
+        # One-sided rectangle: face contact over it, rim contact from the front outside it.
+        h = rel.dot(normal)
+        pu, pv = rel.dot(u), rel.dot(v)
+        cu, cv = ti.math.clamp(pu, -hu, hu), ti.math.clamp(pv, -hv, hv)
+        delta = -1.0
+        nvec = -normal
+        if pu == cu and pv == cv:
+            if h > -r:
+                delta = r - h
+        elif h >= 0.0:
+            d = rel - cu * u - cv * v
+            dist = d.norm()
+            if dist > 0.0:
+                delta = r - dist
+                nvec = -d / dist
+        return delta, nvec
+
+    @ti.func
+    def plane_gap(self, k, p, r):
+        rel = p - self.pl_point[k]
+        delta = -1.0
+        nvec = -self.pl_normal[k]
+        if self.pl_bounded[k] == 0:
+            delta = r - rel.dot(self.pl_normal[k])
+        else:
+            h = self.pl_half[k]
+            delta, nvec = self._rect_gap(rel, r, self.pl_normal[k], self.pl_u[k], self.pl_v[k], h[0], h[1])
+        return delta, nvec
+
+    @ti.func
+    def cylinder_gap(self, k, p, r):
+        a = self.cy_axis[k]
+        rel = p - self.cy_center[k]
+        t = rel.dot(a)
+        radial = rel - t * a
+        s = radial.norm()
+        big_r, hl = self.cy_radius[k], self.cy_half_len[k]
+        delta = -1.0
+        nvec = a
+        if self.cy_inside[k] == 0:
+            if ti.abs(t) <= hl:
+                if s > 0.0:
+                    delta = r - (s - big_r)
+                    nvec = -radial / s
+            else:
+                # Beyond an end: nearest point on the end disc (face or rim).
+                tc = ti.math.clamp(t, -hl, hl)
+                q = tc * a
+                if s > big_r:
+                    q += radial * (big_r / s)
+                else:
+                    q += radial
+                d = rel - q
+                dist = d.norm()
+                if dist > 0.0:
+                    delta = r - dist
+                    nvec = -d / dist
+        else:
+            if ti.abs(t) <= hl and s > 0.0:
+                delta = r - (big_r - s)
+                nvec = radial / s
+        return delta, nvec
+
+    @ti.func
+    def slot_gap(self, k, p, r):
+        n = self.sl_normal[k]
+        u, v = self.sl_u[k], self.sl_v[k]
+        hw, hl = self.sl_half[k][0], self.sl_half[k][1]
+        rel = p - self.sl_point[k]
+        h = rel.dot(n)
+        delta = -1.0
+        nvec = -n
+        if self.sl_open[k] == 0:
+            if self.sl_floor[k] == 1:
+                delta = r - h
+            else:
+                delta, nvec = self._rect_gap(rel, r, n, u, v, hw, hl)
+        elif self.sl_floor[k] == 1:
+            pu, pv = rel.dot(u), rel.dot(v)
+            if ti.abs(pu) >= hw or ti.abs(pv) >= hl:
+                delta = r - h
+            else:
+                # Inside the aperture: nearest solid point is on the nearest edge, at the rim
+                # (centre above the floor) or on the aperture's side wall (below it).
+                eu, ev = hw - ti.abs(pu), hl - ti.abs(pv)
+                qu, qv = pu, pv
+                if eu < ev:
+                    qu = ti.math.sign(pu) * hw
+                else:
+                    qv = ti.math.sign(pv) * hl
+                d = rel - (qu * u + qv * v + ti.min(h, 0.0) * n)
+                dist = d.norm()
+                if dist > 0.0:
+                    delta = r - dist
+                    nvec = -d / dist
+        return delta, nvec
+
+    @ti.func
+    def slot_discharges(self, k, p, r):
+        """1 if the particle has passed the open aperture (centre one diameter below it)."""
+        out = 0
+        if self.sl_open[k] == 1:
+            rel = p - self.sl_point[k]
+            h = rel.dot(self.sl_normal[k])
+            pu, pv = rel.dot(self.sl_u[k]), rel.dot(self.sl_v[k])
+            if h < -2.0 * r and ti.abs(pu) <= self.sl_half[k][0] + r and ti.abs(pv) <= self.sl_half[k][1] + r:
+                out = 1
+        return out
