@@ -542,8 +542,13 @@ def write_png(image, path):
     return path
 
 
-def write_gif(frames, path, fps=10, subsample=1, colors=128):
+def write_gif(frames, path, fps=10, subsample=1, colors=64, optimize=True):
     """Write frames as a looping GIF.
+
+    All frames are mapped, without dithering, onto one shared palette computed from a few of
+    them. A pixel that does not change then keeps exactly its colour, so Pillow's GIF writer
+    (``optimize``) stores it as transparent and the file holds little more than what moved.
+    Pillow merges identical consecutive frames into one longer frame.
 
     Parameters
     ----------
@@ -555,8 +560,11 @@ def write_gif(frames, path, fps=10, subsample=1, colors=128):
     subsample : int
         Keep every ``subsample``-th frame (the duration per kept frame grows to match).
     colors : int
-        Palette size per frame (a power of two up to 256): fewer colours give a smaller file;
-        the quantisation is Pillow's, through imageio.
+        Shared palette size, at most 255 (one index stays free for transparency): fewer colours
+        give a smaller file and coarser shading. 40 frames of 300 × 600 px of a moving dense bed
+        take about 2.2 MB at 64 colours, 3.2 MB at 128, 1.6 MB at 32.
+    optimize : bool
+        Let Pillow store unchanged pixels as transparent.
 
     Returns
     -------
@@ -564,18 +572,26 @@ def write_gif(frames, path, fps=10, subsample=1, colors=128):
         The path written.
     """
     import imageio.v3 as iio
+    from PIL import Image
 
-    kept = list(frames)[:: max(1, int(subsample))]
+    step = max(1, int(subsample))
+    kept = [np.asarray(f, dtype=np.uint8) for f in list(frames)[::step]]
     if not kept:
         raise ValueError("write_gif needs at least one frame")
-    shapes = {np.shape(f) for f in kept}
-    if len(shapes) != 1:
-        raise ValueError(f"all frames must have the same shape, got {sorted(shapes)}")
-    bits = int(np.clip(round(math.log2(max(2, colors))), 1, 8))
+    shapes = {f.shape for f in kept}
+    if len(shapes) != 1 or len(kept[0].shape) != 3 or kept[0].shape[2] != 3:
+        raise ValueError(f"frames must all have one (H, W, 3) shape, got {sorted(shapes)}")
+    ncol = int(np.clip(colors, 2, 255))
+    # palette from up to 4 frames spread over the sequence, stacked into one image
+    sample = np.concatenate([kept[i] for i in np.unique(np.linspace(0, len(kept) - 1, 4).astype(int))])
+    pal = Image.fromarray(sample).quantize(ncol, method=Image.Quantize.MEDIANCUT)
+    mapped = np.stack([
+        np.asarray(Image.fromarray(f).quantize(palette=pal, dither=Image.Dither.NONE).convert("RGB"))
+        for f in kept
+    ])
     path = os.fspath(path)
-    duration = 1000.0 * max(1, int(subsample)) / float(fps)
-    stack = np.stack([np.asarray(f, dtype=np.uint8) for f in kept])
-    iio.imwrite(path, stack, extension=".gif", plugin="pillow", duration=duration, loop=0, bits=bits)
+    iio.imwrite(path, mapped, extension=".gif", plugin="pillow", duration=1000.0 * step / float(fps),
+                loop=0, optimize=bool(optimize))
     return path
 
 
@@ -635,9 +651,13 @@ class FrameRecorder:
         self.count += 1
         return img
 
-    def save_gif(self, path, fps=10, subsample=1, colors=128):
+    def save_gif(self, path, fps=10, subsample=1, colors=64):
         """Write the kept frames as a looping GIF (see :func:`write_gif`); returns the path."""
         return write_gif(self.frames, path, fps=fps, subsample=subsample, colors=colors)
+
+    def clear(self):
+        """Drop the kept frames (the PNG numbering continues)."""
+        self.frames.clear()
 
 
 def _pad_to_height(img, h):

@@ -55,3 +55,17 @@ def current() -> tuple[str, str] | None:
 def actual_arch() -> str:
     """Name of the backend Taichi really runs on (after any fallback)."""
     return str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+
+
+def reset() -> None:
+    """Tear the Taichi runtime down; the next :func:`ensure` starts a new one.
+
+    Every field and Simulation created before becomes invalid. Kernels compiled so far are
+    written to Taichi's offline cache on teardown, so a later Simulation of the same shape
+    loads them instead of compiling again (a new Simulation in the same runtime recompiles).
+    Sweeps and tests call this between independent runs.
+    """
+    global _current
+    if _current is not None:
+        ti.reset()
+    _current = None

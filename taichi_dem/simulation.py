@@ -31,6 +31,8 @@ from taichi_dem.wallset import WallSet
 DT_SAFETY = 0.2
 #: largest accepted time step as a fraction of the Rayleigh time
 DT_LIMIT = 0.5
+#: capacity up to which execution="auto" runs single-threaded multi-step launches
+SERIAL_CAPACITY = 1000
 
 
 @ti.func
@@ -80,6 +82,10 @@ class Simulation:
         Wall contacts a particle may have at once (fails loudly when exceeded).
     check_interval : int
         Steps between NaN / escape checks.
+    execution : {"auto", "serial", "parallel"}
+        "serial" runs many steps per single-threaded kernel launch (fastest for small systems,
+        where launching threads costs more than the work); "parallel" one multi-threaded launch
+        per step. "auto": serial up to 1,000 particles of capacity.
     """
 
     def __init__(
@@ -99,6 +105,7 @@ class Simulation:
         max_neighbors: int = 16,
         max_wall_contacts: int = 6,
         check_interval: int = 100,
+        execution: str = "auto",
     ):
         runtime.ensure(arch, precision)
         self.arch, self.precision = arch, precision
@@ -117,6 +124,9 @@ class Simulation:
         if check_interval < 1:
             raise ConfigError(f"check_interval must be >= 1, got {check_interval}")
         self.check_interval = int(check_interval)
+        if execution not in ("auto", "serial", "parallel"):
+            raise ConfigError(f"execution must be 'auto', 'serial' or 'parallel', got {execution!r}")
+        self.serial = execution == "serial" or (execution == "auto" and capacity <= SERIAL_CAPACITY)
         self.domain = None
         if domain is not None:
             lo, hi = (np.asarray(domain[0], float), np.asarray(domain[1], float))
@@ -146,7 +156,7 @@ class Simulation:
         self.ws_ft, self.ws_mr = vec3.field(shape=shape), vec3.field(shape=shape)
         self.ws_id.fill(-1)
 
-        self.max_disp = ti.field(self.fp, shape=())
+        self.disp = ti.field(self.fp, shape=2)  # max displacement since build: now, after next drift
         self.flags = ti.field(ti.i32, shape=4)  # 0 wall-slot overflow, 1 first NaN, 2 first escape
         self.rm_count = ti.field(ti.i32, shape=())
         self.rm_id = ti.field(ti.i32, shape=self.capacity)
@@ -291,94 +301,148 @@ class Simulation:
             self.ws_mr[i, found] = ti.Vector([0.0, 0.0, 0.0])
         return f, t
 
-    @ti.kernel
-    def _forces(self, n: ti.i32, L: ti.template(), dt: float):
+    @ti.func
+    def _forces_i(self, i, L, dt):
+        """F = m g + walls + neighbours and T for particle i (writes only i and i's histories)."""
         st = self.particles
         wl = self.walls
-        for i in range(n):
-            if st.active[i] == 1:
-                f = st.mass[i] * self.gravity[None]
-                t = ti.Vector([0.0, 0.0, 0.0])
-                pi = st.pos[i]
-                ri = st.radius[i]
-                # walls (ids: planes, cylinders, slots)
-                for k in range(wl.n_planes):
-                    d, nv = wl.plane_gap(k, pi, ri)
-                    df, dt_ = self._wall_contact(i, k, d, nv, dt)
+        f = st.mass[i] * self.gravity[None]
+        t = ti.Vector([0.0, 0.0, 0.0])
+        pi = st.pos[i]
+        ri = st.radius[i]
+        for k in range(wl.n_planes):  # wall ids: planes, cylinders, slots
+            d, nv = wl.plane_gap(k, pi, ri)
+            df, dm = self._wall_contact(i, k, d, nv, dt)
+            f += df
+            t += dm
+        for k in range(wl.n_cyl):
+            d, nv = wl.cylinder_gap(k, pi, ri)
+            df, dm = self._wall_contact(i, wl.n_planes + k, d, nv, dt)
+            f += df
+            t += dm
+        for k in range(wl.n_slots):
+            d, nv = wl.slot_gap(k, pi, ri)
+            df, dm = self._wall_contact(i, wl.n_planes + wl.n_cyl + k, d, nv, dt)
+            f += df
+            t += dm
+        mi = st.mass[i]
+        for a in range(L.count[i]):
+            j = L.j[i, a]
+            touching = False
+            if st.active[j] == 1:
+                dvec = st.pos[j] - pi
+                dist = dvec.norm()
+                rj = st.radius[j]
+                delta = ri + rj - dist
+                if delta > 0.0 and dist > 0.0:
+                    touching = True
+                    nv = dvec / dist
+                    mj = st.mass[j]
+                    # symmetric expressions: the (j, i) evaluation gives exactly the opposite force
+                    r_star = ri * rj / (ri + rj)
+                    m_star = mi * mj / (mi + mj)
+                    ii = st.inertia[i] + mi * ri * ri
+                    ij = st.inertia[j] + mj * rj * rj
+                    i_roll = ii * ij / (ii + ij)
+                    p = self.pair[st.material[i], st.material[j]]
+                    df, dm, fh, mh = self._resolve_contact(
+                        delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
+                        ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
+                        L.ft[i, a], L.mr[i, a], dt)
+                    L.ft[i, a] = fh
+                    L.mr[i, a] = mh
                     f += df
-                    t += dt_
-                for k in range(wl.n_cyl):
-                    d, nv = wl.cylinder_gap(k, pi, ri)
-                    df, dt_ = self._wall_contact(i, wl.n_planes + k, d, nv, dt)
-                    f += df
-                    t += dt_
-                for k in range(wl.n_slots):
-                    d, nv = wl.slot_gap(k, pi, ri)
-                    df, dt_ = self._wall_contact(i, wl.n_planes + wl.n_cyl + k, d, nv, dt)
-                    f += df
-                    t += dt_
-                # particles
-                mi = st.mass[i]
-                for a in range(L.count[i]):
-                    j = L.j[i, a]
-                    touching = False
-                    if st.active[j] == 1:
-                        dvec = st.pos[j] - pi
-                        dist = dvec.norm()
-                        rj = st.radius[j]
-                        delta = ri + rj - dist
-                        if delta > 0.0 and dist > 0.0:
-                            touching = True
-                            nv = dvec / dist
-                            mj = st.mass[j]
-                            r_star = ri * rj / (ri + rj)
-                            m_star = mi * mj / (mi + mj)
-                            ii = st.inertia[i] + mi * ri * ri
-                            ij = st.inertia[j] + mj * rj * rj
-                            i_roll = ii * ij / (ii + ij)
-                            p = self.pair[st.material[i], st.material[j]]
-                            df, dt_, fh, mh = self._resolve_contact(
-                                delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
-                                ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
-                                L.ft[i, a], L.mr[i, a], dt)
-                            L.ft[i, a] = fh
-                            L.mr[i, a] = mh
-                            f += df
-                            t += dt_
-                    if not touching:
-                        L.ft[i, a] = ti.Vector([0.0, 0.0, 0.0])
-                        L.mr[i, a] = ti.Vector([0.0, 0.0, 0.0])
-                st.force[i] = f
-                st.torque[i] = t
+                    t += dm
+            if not touching:  # contact open: history dropped
+                L.ft[i, a] = ti.Vector([0.0, 0.0, 0.0])
+                L.mr[i, a] = ti.Vector([0.0, 0.0, 0.0])
+        st.force[i] = f
+        st.torque[i] = t
+
+    @ti.func
+    def _kick_drift_i(self, i, dt):
+        st = self.particles
+        st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
+        st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
+        st.pos[i] += dt * st.vel[i]
+
+    @ti.func
+    def _kick_end_i(self, i, dt, t_now):
+        """Second half kick, outlet discharge; returns (displacement since the last build now,
+        displacement after the next drift), which decide whether to rebuild before it."""
+        st = self.particles
+        st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
+        st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
+        for k in range(self.walls.n_slots):
+            if st.active[i] == 1 and self.walls.slot_discharges(k, st.pos[i], st.radius[i]) == 1:
+                st.active[i] = 0
+                m = ti.atomic_add(self.rm_count[None], 1)
+                if m < self.capacity:
+                    self.rm_id[m] = i
+                    self.rm_tag[m] = st.tag[i]
+                    self.rm_slot[m] = k
+                    self.rm_time[m] = t_now
+                    self.rm_mass[m] = st.mass[i]
+        d_now = 0.0
+        d_next = 0.0
+        if st.active[i] == 1:
+            d_now = (st.pos[i] - st.pos_build[i]).norm()
+            x_next = st.pos[i] + dt * (st.vel[i] + 0.5 * dt * st.force[i] / st.mass[i])
+            d_next = (x_next - st.pos_build[i]).norm()
+        return d_now, d_next
 
     @ti.kernel
-    def _kick_drift(self, n: ti.i32, dt: float):
-        st = self.particles
-        self.max_disp[None] = 0.0
+    def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32):
+        # three parallel loops = three launches inside one kernel call; forces_only=1 evaluates
+        # the forces of the current state with zero history increment (run set-up)
+        if forces_only == 0:
+            for i in range(n):
+                if self.particles.active[i] == 1:
+                    self._kick_drift_i(i, dt)
         for i in range(n):
-            if st.active[i] == 1:
-                st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
-                st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
-                st.pos[i] += dt * st.vel[i]
-                ti.atomic_max(self.max_disp[None], (st.pos[i] - st.pos_build[i]).norm())
+            if self.particles.active[i] == 1:
+                self._forces_i(i, L, dt * (1 - forces_only))
+        self.disp[0] = 0.0
+        self.disp[1] = 0.0
+        if forces_only == 0:
+            for i in range(n):
+                if self.particles.active[i] == 1:
+                    d_now, d_next = self._kick_end_i(i, dt, t_now)
+                    ti.atomic_max(self.disp[0], d_now)
+                    ti.atomic_max(self.disp[1], d_next)
 
     @ti.kernel
-    def _kick_discharge(self, n: ti.i32, dt: float, t_now: ti.f64):
-        st = self.particles
-        for i in range(n):
-            if st.active[i] == 1:
-                st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
-                st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
-                for k in range(self.walls.n_slots):
-                    if st.active[i] == 1 and self.walls.slot_discharges(k, st.pos[i], st.radius[i]) == 1:
-                        st.active[i] = 0
-                        m = ti.atomic_add(self.rm_count[None], 1)
-                        if m < self.capacity:
-                            self.rm_id[m] = i
-                            self.rm_tag[m] = st.tag[i]
-                            self.rm_slot[m] = k
-                            self.rm_time[m] = t_now
-                            self.rm_mass[m] = st.mass[i]
+    def _steps_serial(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
+                      half_skin: float, forces_only: ti.i32) -> ti.i32:
+        # Small systems: many whole steps in one single-threaded launch (launch overhead would
+        # dominate); stops early when the next drift would take a particle past skin/2.
+        # forces_only=1: one force evaluation of the current state, zero history increment.
+        s = 0
+        go = True
+        while go and (s < nsteps or forces_only == 1):
+            if forces_only == 0:
+                for i in range(n):
+                    if self.particles.active[i] == 1:
+                        self._kick_drift_i(i, dt)
+            for i in range(n):
+                if self.particles.active[i] == 1:
+                    self._forces_i(i, L, dt * (1 - forces_only))
+            d_now_max = 0.0
+            d_next_max = 0.0
+            if forces_only == 0:
+                t_now = t0 + ti.cast(s + 1, ti.f64) * dt
+                for i in range(n):
+                    if self.particles.active[i] == 1:
+                        d_now, d_next = self._kick_end_i(i, dt, t_now)
+                        d_now_max = ti.max(d_now_max, d_now)
+                        d_next_max = ti.max(d_next_max, d_next)
+            self.disp[0] = d_now_max
+            self.disp[1] = d_next_max
+            s += 1
+            if d_next_max > half_skin or forces_only == 1:
+                go = False
+        return s
+
 
     @ti.kernel
     def _check_k(self, n: ti.i32, use_domain: ti.i32, lo: ti.types.vector(3, ti.f64),
@@ -403,11 +467,19 @@ class Simulation:
     # ------------------------------------------------------------------ running
     def _setup(self) -> None:
         self._resolve()
+
+    # ------------------------------------------------------------------ running
+    def _setup(self) -> None:
+        self._resolve()
         if self._need_build:
             self._build()
         if not self._forces_valid:
             # initial forces with zero history increment: repeated setups do not advance history
-            self._forces(self.particles.high, self.grid.cur, 0.0)
+            n, dt = self.particles.high, self.dt
+            if self.serial:
+                self._steps_serial(n, self.grid.cur, dt, self.time, 0, 1.0, 1)
+            else:
+                self._step_parallel(n, self.grid.cur, dt, self.time, 1)
             self._forces_valid = True
 
     def _build(self) -> None:
@@ -416,25 +488,40 @@ class Simulation:
         self._need_build = False
         self.timings["build"] += _time.perf_counter() - t0
 
+    def _advance(self, nsteps: int) -> int:
+        """Advance up to ``nsteps`` whole steps without a rebuild; returns the steps done."""
+        n = self.particles.high
+        dt = self.dt
+        half = 0.5 * self.grid.skin
+        if self.serial:
+            done = int(self._steps_serial(n, self.grid.cur, dt, self.time, nsteps, half, 0))
+        else:
+            self._step_parallel(n, self.grid.cur, dt, self.time + dt, 0)
+            done = 1
+        self.time += done * dt  # simulated time is kept in float64 whatever the precision
+        self.steps += done
+        d_now, d_next = self.disp.to_numpy()[:2]
+        if d_now > half:
+            raise SimulationError(
+                f"a particle moved {d_now:.3g} m since the last neighbour build, more than skin/2 = "
+                f"{half:.3g} m within one step (t = {self.time:.6g} s); raise skin or lower dt"
+            )
+        if d_next > half:
+            self._build()
+        return done
+
     def step(self) -> None:
         """Advance one time step."""
-        dt = self.dt
-        n = self.particles.high
-        self._kick_drift(n, dt)
-        if self.max_disp[None] > 0.5 * self.grid.skin:
-            self._build()
-        self._forces(n, self.grid.cur, dt)
-        self.time += dt
-        self._kick_discharge(n, dt, self.time)
-        self.steps += 1
+        self._setup()
+        self._advance(1)
 
     def run(self, steps: int | None = None, duration: float | None = None, callback=None,
             callback_interval: int = 0) -> None:
         """Advance ``steps`` time steps, or ``duration`` seconds of simulated time.
 
         ``callback(sim)`` is called every ``callback_interval`` steps (0: never). NaN state,
-        an escaped particle or an overflowing buffer raise :class:`SimulationError` after
-        the outputs the caller has written are left as they are.
+        an escaped particle or an overflowing buffer raise :class:`SimulationError`; outputs the
+        caller wrote before stay as they are.
         """
         if (steps is None) == (duration is None):
             raise ConfigError("run() needs exactly one of steps= or duration=")
@@ -446,12 +533,18 @@ class Simulation:
         if steps < 0:
             raise ConfigError(f"steps must be >= 0, got {steps}")
         t0 = _time.perf_counter()
-        for s in range(1, steps + 1):
-            self.step()
-            if s % self.check_interval == 0 or s == steps:
+        done = 0
+        next_check = self.check_interval
+        next_cb = callback_interval if callback is not None and callback_interval > 0 else None
+        while done < steps:
+            stop = min(steps, next_check, next_cb if next_cb is not None else steps)
+            done += self._advance(stop - done)
+            if done >= next_check or done == steps:
                 self.check()
-            if callback is not None and callback_interval > 0 and s % callback_interval == 0:
+                next_check = done + self.check_interval
+            if next_cb is not None and done >= next_cb:
                 callback(self)
+                next_cb = done + callback_interval
         ti.sync()
         self.timings["integrate"] += _time.perf_counter() - t0
 
