@@ -161,10 +161,27 @@ def test_write_gif_and_png(tmp_path, front):
     path = R.write_gif(frames, tmp_path / "a.gif", fps=5)
     back = iio.imread(path, index=None)
     assert back.shape[0] == 5 and back.shape[1:3] == (60, 60)
+    # the shared palette keeps the colours close to the originals
+    assert np.abs(back[3, ..., :3].astype(int) - frames[3]).mean() < 4.0
     p = R.write_png(frames[0], tmp_path / "a.png")
     assert iio.imread(p).shape == (60, 60, 3)
     with pytest.raises(ValueError):
         R.write_gif([frames[0], frames[0][:30]], tmp_path / "b.gif")
+
+
+def test_gif_of_static_frames_is_small(tmp_path):
+    import imageio.v3 as iio
+
+    # unchanged pixels become transparent, so repeated frames add almost nothing
+    r = R.Renderer(BOX, height_px=200)
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(BOX[0], BOX[1], (2000, 3))
+    img = r.render(pos, 0.001, R.colors_by_band(pos[:, 2]))
+    frames = [R.add_caption(img, f"t = {k:.2f} s") for k in range(20)]  # only the caption changes
+    R.write_gif(frames[:1], tmp_path / "one.gif")
+    R.write_gif(frames, tmp_path / "many.gif")
+    assert (tmp_path / "many.gif").stat().st_size < 1.5 * (tmp_path / "one.gif").stat().st_size
+    assert iio.imread(tmp_path / "many.gif", index=None).shape[0] == 20
 
 
 def test_frame_recorder(tmp_path, front, side):
