@@ -49,6 +49,8 @@ class NeighborGrid:
         self.state = state
         self.fp = fp
         self.skin = float(skin)
+        self.skin_f = ti.field(fp, shape=())  # a field, not a constant: a new skin needs no recompile
+        self.skin_f[None] = self.skin
         cap = state.capacity
         self.cur = PairList(cap, max_neighbors, fp)
         self.new = PairList(cap, max_neighbors, fp)
@@ -134,7 +136,7 @@ class NeighborGrid:
                         cid = self.cell_id(c)
                         for s in range(cs[cid], cs[cid + 1]):
                             j = self.sorted_ids[s]
-                            cut = ri + self.state.radius[j] + self.skin
+                            cut = ri + self.state.radius[j] + self.skin_f[None]
                             if j != i and (self.state.pos[j] - pi).norm_sqr() < cut * cut:
                                 if cnt < new.k:
                                     new.j[i, cnt] = j
@@ -208,7 +210,7 @@ class NeighborGrid:
         needed = int(self.needed[None])
         if needed > self.new.k:
             # grow both lists; rebuild from the current list so history is kept
-            k = int(math.ceil(needed * 1.25)) + 2
+            k = 8 * int(math.ceil(needed * 1.25 / 8))  # few distinct sizes: few recompiles
             self.new = PairList(self.state.capacity, k, self.fp)
             self._pairs(n, self.cell_start, self.cur, self.new)
             self.cur = PairList(self.state.capacity, k, self.fp)

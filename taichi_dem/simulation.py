@@ -604,6 +604,12 @@ class Simulation:
         return out
 
     # ------------------------------------------------------------------ control & output
+    def set_interaction(self, interaction: Interaction) -> None:
+        """Replace the coefficients of one material pair (takes effect at the next step)."""
+        self.table.require(interaction.a, interaction.b)
+        self.table.by_key[interaction.key] = interaction
+        fill_pair_field(self.pair, self.table)
+
     def set_gate(self, name: str = "outlet", open: bool = True) -> None:
         """Open or close the gate of the slot called ``name``."""
         self.walls.set_open(name, open)

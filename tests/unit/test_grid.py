@@ -1,0 +1,84 @@
+"""The dense-grid Verlet list finds exactly the pairs brute force finds; history handling."""
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from taichi_dem import Interaction, Material, Plane, Simulation
+from taichi_dem.runtime import reset
+
+MAT = Material("m", 2500.0, 1e7, 0.25)
+
+
+def brute_force(pos, rad, skin):
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    cut = rad[:, None] + rad[None, :] + skin
+    i, j = np.nonzero(np.triu(d < cut, k=1))
+    return set(zip(i.tolist(), j.tolist()))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(n=st.integers(2, 400), ratio=st.floats(1.0, 4.0), box=st.floats(0.01, 0.08),
+       skin_frac=st.floats(0.0, 0.5), seed=st.integers(0, 2**31 - 1), start_k=st.sampled_from([2, 16]))
+def test_grid_equals_brute_force(n, ratio, box, skin_frac, seed, start_k):
+    reset()
+    rng = np.random.default_rng(seed)
+    r_min = 0.001
+    rad = rng.uniform(r_min, r_min * ratio, n)
+    pos = rng.uniform(0, box, (n, 3))
+    pos[: n // 10] += 10 * box  # a far cluster makes the box sparse
+    skin = skin_frac * 2 * rad.max()
+    # one capacity for all examples: array shapes are compile-time constants in Taichi
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.3)], capacity=405, skin=skin,
+                     max_neighbors=start_k, precision="f64")
+    idx = sim.add_particles(pos, rad, "m")
+    # deactivate a few: removed particles must not appear
+    gone = idx[rng.random(n) < 0.1]
+    sim.remove_particles(gone)
+    sim._setup()
+    alive = np.setdiff1d(idx, gone)
+    expect = {(int(alive[a]), int(alive[b])) for a, b in brute_force(pos[alive], rad[alive], skin)}
+    assert sim.grid.pairs_numpy() == expect
+
+
+def entry(sim, i, j):
+    """Slot of partner j in i's current list, or None."""
+    cnt = sim.grid.cur.count.to_numpy()[i]
+    hits = np.flatnonzero(sim.grid.cur.j.to_numpy()[i, :cnt] == j)
+    return int(hits[0]) if len(hits) else None
+
+
+def test_history_follows_partner_through_rebuilds():
+    r = 0.001
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5)], gravity=(0, 0, 0), capacity=8,
+                     skin=0.2 * r, precision="f64")
+    sim.add_particles([[0, 0, 0], [0.1, 0, 0], [1.999 * r, 0, 0]], r, "m")  # 0 touches 2
+    sim._setup()
+    a = entry(sim, 0, 2)
+    sim.grid.cur.ft[0, a] = [0.0, 1.0, 2.0]
+    sim.grid.cur.mr[0, a] = [0.0, 3.0, 4.0]
+    # particle 1 moves next to 0: the sorted list becomes [1, 2] and the history must follow j = 2
+    sim.particles.pos[1] = [-1.999 * r, 0, 0]
+    sim.grid.build(sim._r_max)
+    assert entry(sim, 0, 1) == 0 and entry(sim, 0, 2) == 1
+    assert np.array_equal(sim.grid.cur.ft[0, 1].to_numpy(), [0.0, 1.0, 2.0])
+    assert np.array_equal(sim.grid.cur.mr[0, 1].to_numpy(), [0.0, 3.0, 4.0])
+    assert not sim.grid.cur.ft[0, 0].to_numpy().any()
+    # a particle recycled into slot 2 is a new partner: its pair history starts from zero
+    sim.remove_particles([2])
+    sim.add_particles([[1.999 * r, 0, 0]], r, "m")
+    sim.grid.build(sim._r_max)
+    assert not sim.grid.cur.ft[0, entry(sim, 0, 2)].to_numpy().any()
+
+
+def test_history_dropped_when_contact_opens():
+    r = 0.001
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5)], gravity=(0, 0, 0), capacity=2,
+                     skin=0.5 * r, precision="f64")
+    sim.add_particles([[0, 0, 0], [1.999 * r, 0, 0]], r, "m", velocity=[[0, 0.01, 0], [0, -0.01, 0]])
+    sim.run(steps=5)
+    assert np.abs(sim.grid.cur.ft[0, 0].to_numpy()).max() > 0  # shearing contact loads the spring
+    sim.particles.pos[1] = [2.1 * r, 0, 0]  # still a neighbour (within the skin), no longer touching
+    sim.run(steps=1)
+    assert entry(sim, 0, 1) is not None
+    assert not sim.grid.cur.ft[0, 0].to_numpy().any() and not sim.grid.cur.ft[1, 0].to_numpy().any()
