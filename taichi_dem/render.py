@@ -367,6 +367,8 @@ class Renderer:
         numpy.ndarray
             (height, width, 3) uint8, row 0 at the top (max z).
         """
+        if runtime.current() is None:  # the runtime may have been reset since construction
+            runtime.ensure("cpu", "f32")
         img = np.empty((self.height, self.width, 3), dtype=np.uint8)
         img[:] = np.asarray(self.background, dtype=np.uint8)
         pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)

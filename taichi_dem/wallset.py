@@ -163,10 +163,10 @@ class WallSet:
                 # (centre above the floor) or on the aperture's side wall (below it).
                 eu, ev = hw - ti.abs(pu), hl - ti.abs(pv)
                 qu, qv = pu, pv
-                if eu < ev:
-                    qu = ti.math.sign(pu) * hw
+                if eu < ev:  # (sign(0) would be 0: a centred particle must still pick an edge)
+                    qu = hw if pu >= 0.0 else -hw
                 else:
-                    qv = ti.math.sign(pv) * hl
+                    qv = hl if pv >= 0.0 else -hl
                 d = rel - (qu * u + qv * v + ti.min(h, 0.0) * n)
                 dist = d.norm()
                 if dist > 0.0:
