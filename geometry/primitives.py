@@ -12,7 +12,7 @@ Key sets (exact):
   v = normal x u, half extents (hu, hv).
 * ``cylinder``: kind, name, center, axis, radius, length, material, inside. A finite solid cylinder
   centred at ``center``; particles stay outside it (``inside`` is False).
-* ``slot``: kind, name, point, normal, u_axis, width, length, material, open. A floor half-space with a
+* ``slot``: kind, name, point, normal, u_axis, width, length, material, open, floor. A floor half-space with a
   rectangular aperture ``width`` (along u) by ``length`` (along v = normal x u) centred at ``point``;
   with ``open`` False the floor is solid.
 """
@@ -97,6 +97,9 @@ def wall_specs(geom: ExchangerGeometry, gate_open: bool = False, headroom: float
         "length": float(geom.outlet_depth),
         "material": steel,
         "open": bool(gate_open),
+        # the wedge walls' lower edges are the slot's lips, so no floor of its own unless the
+        # slot is shorter than the depth (then the floor beside it is solid)
+        "floor": bool(geom.outlet_depth < geom.depth - 1e-12),
     })
     for i, t in enumerate(geom.tubes):
         specs.append({

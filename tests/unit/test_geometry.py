@@ -249,7 +249,7 @@ def test_tape_to_z(seed):
 # ---------------------------------------------------------------- engine wall specs
 PLANE_KEYS = {"kind", "name", "point", "normal", "material", "u_axis", "half_size"}
 CYL_KEYS = {"kind", "name", "center", "axis", "radius", "length", "material", "inside"}
-SLOT_KEYS = {"kind", "name", "point", "normal", "u_axis", "width", "length", "material", "open"}
+SLOT_KEYS = {"kind", "name", "point", "normal", "u_axis", "width", "length", "material", "open", "floor"}
 
 
 @pytest.mark.parametrize("name", PRESETS)
