@@ -1,0 +1,1 @@
+"""Design sweeps (outlet width, tube arrangement), fits, and later calibration and diagnosis."""

@@ -603,6 +603,61 @@ class Simulation:
         self._discharged = []
         return out
 
+    # ------------------------------------------------------------------ checkpoints
+    _PARTICLE_FIELDS = ("pos", "vel", "omega", "force", "torque", "pos_build", "radius", "mass", "inertia",
+                        "material", "active", "tag", "fresh")
+
+    def save_checkpoint(self, path, extra: dict | None = None) -> None:
+        """Write the full state (particles, contact histories, gates, clock) to an .npz file."""
+        self._drain()
+        a = {f"p_{k}": getattr(self.particles, k).to_numpy() for k in self._PARTICLE_FIELDS}
+        a.update(ws_id=self.ws_id.to_numpy(), ws_ft=self.ws_ft.to_numpy(), ws_mr=self.ws_mr.to_numpy(),
+                 gates=self.walls.sl_open.to_numpy(), clock=np.array([self.time, self.steps]),
+                 dt=np.array(np.nan if self.dt is None else self.dt), high=np.array(self.particles.high),
+                 r_max=np.array(self._r_max),
+                 r_min=np.array([[m, r] for m, r in self._r_min_by_mat.items()]).reshape(-1, 2))
+        if self.grid is not None:
+            c = self.grid.cur
+            a.update(nb_count=c.count.to_numpy(), nb_j=c.j.to_numpy(), nb_ft=c.ft.to_numpy(),
+                     nb_mr=c.mr.to_numpy(), skin=np.array(self.grid.skin))
+        for k, v in (extra or {}).items():
+            a[f"x_{k}"] = np.asarray(v)
+        np.savez_compressed(path, **a)
+
+    def load_checkpoint(self, path) -> dict:
+        """Restore a state written by :meth:`save_checkpoint` (same capacity, walls, materials).
+
+        Returns the ``extra`` arrays that were saved with it.
+        """
+        d = np.load(path)
+        if d["p_pos"].shape[0] != self.capacity:
+            raise ConfigError(f"checkpoint capacity {d['p_pos'].shape[0]} != Simulation capacity {self.capacity}")
+        for k in self._PARTICLE_FIELDS:
+            getattr(self.particles, k).from_numpy(d[f"p_{k}"])
+        self.ws_id.from_numpy(d["ws_id"])
+        self.ws_ft.from_numpy(d["ws_ft"])
+        self.ws_mr.from_numpy(d["ws_mr"])
+        self.walls.sl_open.from_numpy(d["gates"])
+        self.time, self.steps = float(d["clock"][0]), int(d["clock"][1])
+        self.particles.high = int(d["high"])
+        self._r_max = float(d["r_max"])
+        self._r_min_by_mat = {int(m): float(r) for m, r in d["r_min"]}
+        if np.isfinite(d["dt"]):
+            self.dt = float(d["dt"])
+        if "nb_j" in d:
+            self._skin_requested = float(d["skin"])
+            self._max_neighbors = int(d["nb_j"].shape[1])
+            self.grid = None
+            self._resolve()
+            c = self.grid.cur
+            c.count.from_numpy(d["nb_count"])
+            c.j.from_numpy(d["nb_j"])
+            c.ft.from_numpy(d["nb_ft"])
+            c.mr.from_numpy(d["nb_mr"])
+            self._need_build = False
+            self._forces_valid = True
+        return {k[2:]: d[k] for k in d.files if k.startswith("x_")}
+
     # ------------------------------------------------------------------ control & output
     def set_interaction(self, interaction: Interaction) -> None:
         """Replace the coefficients of one material pair (takes effect at the next step)."""

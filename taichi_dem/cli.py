@@ -1,0 +1,219 @@
+"""The ``tdem`` command line. Commands are thin: parse, load config, call the library, write a
+summary beside the outputs. Heavy imports (Taichi, numpy, trimesh) happen inside commands so
+``tdem --help`` is instant."""
+
+import datetime as _dt
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="tdem: DEM of granular flow through moving-bed heat exchangers.", no_args_is_help=True,
+                  pretty_exceptions_enable=False)
+sweep_app = typer.Typer(help="Design sweeps: one run per case, a summary CSV, resumable.", no_args_is_help=True)
+geometry_app = typer.Typer(help="Exchanger geometry: presets, volume, mesh export.", no_args_is_help=True)
+app.add_typer(sweep_app, name="sweep")
+app.add_typer(geometry_app, name="geometry")
+
+OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: a new folder under runs/).")]
+ArchOpt = Annotated[str | None, typer.Option("--arch", help="Backend: cpu (default), cuda, vulkan, metal.")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (fill positions, radii).")]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="Run config TOML (see README).")]
+GeomOpt = Annotated[str | None, typer.Option("--geometry", "-g", help="Geometry preset name or TOML path.")]
+DurOpt = Annotated[float | None, typer.Option("--duration", help="Discharge time to simulate [s].")]
+SettleOpt = Annotated[float | None, typer.Option("--settle", help="Fill/settle time before opening [s].")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+
+
+def _default_out(kind: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    p = Path("runs") / f"{kind}-{stamp}"
+    k = 1
+    while p.exists():
+        k += 1
+        p = Path("runs") / f"{kind}-{stamp}-{k}"
+    return p
+
+
+def _config(config, geometry=None, arch=None, seed=None, duration=None, settle=None, extra_run=None):
+    from taichi_dem.config import load_config
+
+    run = {"geometry": geometry, "arch": arch, "seed": seed, "discharge_s": duration, "settle_s": settle}
+    run.update(extra_run or {})
+    return load_config(config, overrides={"run": run})
+
+
+def _fail(msg: str) -> None:
+    typer.secho(f"error: {msg}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+def _print_summary(s: dict, out: Path) -> None:
+    st = s.get("steady", {})
+    q = st.get("mass_flow_gps", {})
+    line = f"{s['status']}: {s['geometry']['name']}, outlet {s['geometry']['outlet_width_mm']:g} mm"
+    if q:
+        line += f", mass flow {q['mean']:.1f} ± {q['stderr']:.1f} g/s"
+    typer.echo(line)
+    for a, v in st.get("area_velocity_mm_s", {}).items():
+        typer.echo(f"  area {a}: wall {v['wall']['mean']:.2f} mm/s, bulk {v['bulk']['mean']:.2f} mm/s")
+    if s.get("message"):
+        typer.echo(f"  {s['message']}")
+    typer.echo(f"outputs in {out}")
+
+
+def _run_one(cfg, out: Path, quiet: bool) -> dict:
+    from taichi_dem.errors import ConfigError, SimulationError
+    from taichi_dem.exchanger import run_exchanger
+
+    try:
+        s = run_exchanger(cfg, out, progress=not quiet)
+    except ConfigError as e:
+        _fail(str(e))
+    except SimulationError as e:
+        typer.secho(f"run stopped: {e}", fg=typer.colors.RED, err=True)
+        typer.echo(f"outputs written so far are in {out}")
+        raise typer.Exit(1) from None
+    _print_summary(s, out)
+    if s["status"] == "interrupted":
+        raise typer.Exit(130)
+    return s
+
+
+@app.command()
+def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duration: DurOpt = 2.5,
+         quiet: QuietOpt = False):
+    """Main job: a small exchanger (preset "mini") filled, then discharged with recycling, to GIF + CSV."""
+    out = out or _default_out("demo")
+    cfg = _config(None, geometry="mini", arch=arch, seed=seed, duration=duration, settle=0.5)
+    _run_one(cfg, out, quiet)
+
+
+@app.command()
+def run(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annotated[float | None, typer.Option(
+        "--outlet-width", help="Outlet width [mm] (overrides the preset).")] = None,
+        duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
+        seed: SeedOpt = None, quiet: QuietOpt = False):
+    """Run one exchanger discharge from a config file and/or options."""
+    from taichi_dem.errors import ConfigError
+
+    out = out or _default_out("run")
+    try:
+        cfg = _config(config, geometry, arch, seed, duration, settle, {"outlet_width_mm": outlet_width})
+    except ConfigError as e:
+        _fail(str(e))
+    _run_one(cfg, out, quiet)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        _fail(f"{what} must be comma-separated numbers, got {text!r}")
+    if not vals:
+        _fail(f"{what} is empty")
+    return vals
+
+
+def _sweep(cases, out: Path, quiet: bool):
+    from sweeps.runner import run_cases
+
+    rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
+    for r in rows:
+        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s")
+    typer.echo(f"summary: {out / 'sweep.csv'}")
+    return rows
+
+
+@sweep_app.command("outlet")
+def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet widths in mm, e.g. 6,8.8,12,16")],
+                 config: ConfigOpt = None, geometry: GeomOpt = None, duration: DurOpt = None,
+                 settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
+                 quiet: QuietOpt = False):
+    """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
+    from sweeps.runner import beverloo_report, outlet_cases
+    from taichi_dem.errors import ConfigError
+
+    out = out or _default_out("sweep-outlet")
+    try:
+        base = _config(config, geometry, arch, seed, duration, settle)
+        cases = outlet_cases(base, _floats(widths, "--widths"))
+        from taichi_dem.exchanger import load_geometry
+
+        for c in cases:
+            load_geometry(c.cfg)  # refuse bad widths before any run
+    except (ConfigError, ValueError) as e:
+        _fail(str(e))
+    rows = _sweep(cases, out, quiet)
+    fit = beverloo_report(rows, base)
+    (out / "beverloo.json").write_text(json.dumps(fit, indent=2))
+    if fit["ok"]:
+        typer.echo(f"Beverloo slot fit: C = {fit['C']:.3f} ± {fit['C_err']:.3f}, k = {fit['k']:.2f} ± {fit['k_err']:.2f}")
+    else:
+        typer.echo(f"Beverloo fit not possible: {fit['reason']}")
+    if fit.get("jammed_widths_mm"):
+        typer.echo(f"jammed widths: {fit['jammed_widths_mm']} mm")
+
+
+@sweep_app.command("tubes")
+def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="Geometry presets, e.g. seed,inline")],
+                config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
+                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False):
+    """Tube-arrangement sweep over geometry presets."""
+    from sweeps.runner import tube_cases
+    from taichi_dem.errors import ConfigError
+
+    out = out or _default_out("sweep-tubes")
+    names = [a.strip() for a in arrangement.split(",") if a.strip()]
+    try:
+        from geometry import load_exchanger
+
+        for n in names:
+            load_exchanger(n)
+        base = _config(config, None, arch, seed, duration, settle)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    _sweep(tube_cases(base, names), out, quiet)
+
+
+@geometry_app.command("info")
+def geometry_info(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed"):
+    """Dimensions, free volume (analytic and mesh) and velocity areas of a geometry."""
+    import geometry as geo
+
+    try:
+        g = geo.load_exchanger(name)
+    except (ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    va = g.free_volume()
+    vm = geo.mesh_volume(g)
+    typer.echo(f"{g.name}: {g.width*1e3:g} x {g.depth*1e3:g} x {g.height*1e3:g} mm, outlet {g.outlet_width*1e3:g} mm, "
+               f"{len(g.tubes)} tubes")
+    typer.echo(f"free volume: analytic {va*1e9:,.2f} mm3, mesh {vm*1e9:,.2f} mm3 ({(vm/va-1)*100:+.4f} %)")
+    for k, b in sorted(geo.velocity_areas(g).items()):
+        typer.echo(f"area {k}: x {b.x0*1e3:.1f}-{b.x1*1e3:.1f} mm, z {b.z0*1e3:.1f}-{b.z1*1e3:.1f} mm")
+
+
+@geometry_app.command("export")
+def geometry_export(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed",
+                    out: Annotated[Path, typer.Option("--out", help="STL file to write")] = Path("exchanger.stl")):
+    """Write an STL of the walls and tubes."""
+    import geometry as geo
+
+    try:
+        g = geo.load_exchanger(name)
+    except (ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    geo.export_stl(g, out)
+    typer.echo(f"wrote {out}")
+
+
+def main():  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())

@@ -1,0 +1,283 @@
+"""Typed run configuration: frozen dataclasses loaded from TOML and checked on load.
+
+Unknown keys, wrong types and out-of-range values are errors that name the key. SI units
+inside; user files may give lengths in mm where the key says so (``diameter_mm``), converted
+once here. A run's resolved configuration is written next to its outputs (``config.toml``).
+
+Example (every key optional; these are the defaults)::
+
+    [run]
+    geometry = "mini"           # preset name under assets/exchanger/ or a TOML path
+    seed = 1
+    fill = "lattice"            # "lattice" (fast) or "pour" (as the paper: inject at the top)
+    settle_s = 0.6              # filling/settling time with the outlet closed
+    discharge_s = 3.0           # simulated time with the outlet open
+    recycle = true              # re-insert discharged particles at the top (keep the bed full)
+
+    [particles]
+    diameter_mm = 4.0
+    size_spread = 0.0           # radii uniform in r (1 ± size_spread)
+    density = 3628.14           # from the beaker test: 1095.7 g / 302 ml
+    youngs_modulus = 112e9
+    poisson = 0.28
+
+    [model]
+    stiffness_scale = 1e-4      # all Young's moduli × this (reduced stiffness for speed)
+    rolling_model = "epsd"
+    [model.particle_particle]   # restitution, friction, rolling_friction, rolling_damping
+    [model.particle_steel]
+    [model.particle_glass]
+    [materials.steel]           # youngs_modulus, poisson, density
+    [materials.glass]
+
+    [output]
+    sensor_interval_s = 0.05
+    frame_interval_s = 0.1      # 0: no frames / GIF
+    vtk_interval_s = 0.0        # 0: no ParaView snapshots
+    checkpoint_interval_s = 0.0 # 0: checkpoint only at the end
+"""
+
+import dataclasses
+import tomllib
+import typing
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+from taichi_dem.errors import ConfigError
+
+
+#: names of taichi_dem.contact.ROLLING (kept here so loading a config does not import Taichi)
+ROLLING_MODELS = ("none", "constant_torque", "epsd")
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Coefficients of one contact pair (see :class:`taichi_dem.materials.Interaction`)."""
+
+    restitution: float = 0.5
+    friction: float = 0.268
+    rolling_friction: float = 0.001
+    rolling_damping: float = 0.3
+
+    def __post_init__(self):
+        _check(0 < self.restitution <= 1, f"restitution must be in (0, 1], got {self.restitution}")
+        _check(self.friction >= 0, f"friction must be >= 0, got {self.friction}")
+        _check(self.rolling_friction >= 0, f"rolling_friction must be >= 0, got {self.rolling_friction}")
+        _check(self.rolling_damping >= 0, f"rolling_damping must be >= 0, got {self.rolling_damping}")
+
+
+@dataclass(frozen=True)
+class MaterialConfig:
+    youngs_modulus: float
+    poisson: float
+    density: float
+
+    def __post_init__(self):
+        _check(self.youngs_modulus > 0, f"youngs_modulus must be > 0 Pa, got {self.youngs_modulus}")
+        _check(-1 < self.poisson < 0.5, f"poisson must be in (-1, 0.5), got {self.poisson}")
+        _check(self.density > 0, f"density must be > 0 kg/m3, got {self.density}")
+
+
+@dataclass(frozen=True)
+class ParticlesConfig:
+    diameter_mm: float = 4.0
+    size_spread: float = 0.0
+    density: float = 3628.14
+    youngs_modulus: float = 112e9
+    poisson: float = 0.28
+
+    def __post_init__(self):
+        _check(self.diameter_mm > 0, f"particles.diameter_mm must be > 0, got {self.diameter_mm}")
+        _check(0 <= self.size_spread < 0.5, f"particles.size_spread must be in [0, 0.5), got {self.size_spread}")
+        MaterialConfig(self.youngs_modulus, self.poisson, self.density)
+
+    @property
+    def radius(self) -> float:
+        return 0.5e-3 * self.diameter_mm
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    stiffness_scale: float = 1e-4
+    rolling_model: str = "epsd"
+    particle_particle: ContactConfig = field(default_factory=ContactConfig)
+    particle_steel: ContactConfig = field(default_factory=ContactConfig)
+    particle_glass: ContactConfig = field(default_factory=ContactConfig)
+
+    def __post_init__(self):
+        _check(0 < self.stiffness_scale <= 1, f"model.stiffness_scale must be in (0, 1], got {self.stiffness_scale}")
+        _check(self.rolling_model in ROLLING_MODELS,
+               f"model.rolling_model must be one of {list(ROLLING_MODELS)}, got {self.rolling_model!r}")
+
+
+@dataclass(frozen=True)
+class MaterialsConfig:
+    # 2205 duplex stainless: E ≈ 200 GPa, ν ≈ 0.30, ρ ≈ 7800; soda-lime glass ≈ 63 GPa, 0.22, 2500
+    steel: MaterialConfig = field(default_factory=lambda: MaterialConfig(200e9, 0.30, 7800.0))
+    glass: MaterialConfig = field(default_factory=lambda: MaterialConfig(63e9, 0.22, 2500.0))
+
+
+@dataclass(frozen=True)
+class RunSection:
+    geometry: str = "mini"
+    outlet_width_mm: float | None = None
+    seed: int = 1
+    arch: str = "cpu"
+    precision: str = "f32"
+    fill: str = "lattice"
+    settle_s: float = 0.6
+    discharge_s: float = 3.0
+    recycle: bool = True
+    recycle_interval_s: float = 0.02
+    dt: float | None = None
+    jam_time_s: float = 1.0
+    max_particles: int | None = None
+
+    def __post_init__(self):
+        _check(self.fill in ("lattice", "pour"), f"run.fill must be 'lattice' or 'pour', got {self.fill!r}")
+        _check(self.arch in ("cpu", "cuda", "vulkan", "metal", "gpu"), f"run.arch unknown: {self.arch!r}")
+        _check(self.precision in ("f32", "f64"), f"run.precision must be 'f32' or 'f64', got {self.precision!r}")
+        for k in ("settle_s", "discharge_s", "recycle_interval_s", "jam_time_s"):
+            _check(getattr(self, k) >= 0, f"run.{k} must be >= 0 s, got {getattr(self, k)}")
+        _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
+        _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")
+        _check(self.outlet_width_mm is None or self.outlet_width_mm > 0,
+               f"run.outlet_width_mm must be > 0, got {self.outlet_width_mm}")
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    sensor_interval_s: float = 0.05
+    frame_interval_s: float = 0.1
+    frame_height_px: int = 360
+    color_by: str = "band"
+    save_pngs: bool = False
+    vtk_interval_s: float = 0.0
+    checkpoint_interval_s: float = 0.0
+
+    def __post_init__(self):
+        _check(self.sensor_interval_s > 0, f"output.sensor_interval_s must be > 0 s, got {self.sensor_interval_s}")
+        for k in ("frame_interval_s", "vtk_interval_s", "checkpoint_interval_s"):
+            _check(getattr(self, k) >= 0, f"output.{k} must be >= 0 s, got {getattr(self, k)}")
+        _check(self.color_by in ("band", "speed"), f"output.color_by must be 'band' or 'speed', got {self.color_by!r}")
+        _check(self.frame_height_px >= 32, f"output.frame_height_px must be >= 32, got {self.frame_height_px}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    run: RunSection = field(default_factory=RunSection)
+    particles: ParticlesConfig = field(default_factory=ParticlesConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    materials: MaterialsConfig = field(default_factory=MaterialsConfig)
+    output: OutputSection = field(default_factory=OutputSection)
+
+    def replace(self, **sections) -> "RunConfig":
+        """New config with some fields changed: ``cfg.replace(run={"seed": 2})``."""
+        out = {}
+        for name, changes in sections.items():
+            out[name] = dataclasses.replace(getattr(self, name), **changes)
+        return dataclasses.replace(self, **out)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _coerce(tp, value, where: str):
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], value, where)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table, got {value!r}")
+        return from_dict(tp, value, where)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def from_dict(cls, data: dict, where: str = ""):
+    """Build dataclass ``cls`` from a nested dict; unknown keys are errors naming the key."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        key = sorted(unknown)[0]
+        path = f"{where}.{key}" if where else key
+        raise ConfigError(f"unknown config key {path!r}; allowed in [{where or 'top level'}]: {sorted(names)}")
+    kwargs = {}
+    for k, v in data.items():
+        path = f"{where}.{k}" if where else k
+        kwargs[k] = _coerce(hints[k], v, path)
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        raise ConfigError(f"[{where}] {e}" if where else str(e)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> RunConfig:
+    """Load a run config from TOML (None: all defaults), then apply nested ``overrides``."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.exists():
+            raise ConfigError(f"config file not found: {p}")
+        with p.open("rb") as fh:
+            try:
+                data = tomllib.load(fh)
+            except tomllib.TOMLDecodeError as e:
+                raise ConfigError(f"{p}: invalid TOML: {e}") from None
+    for sec, vals in (overrides or {}).items():
+        data.setdefault(sec, {})
+        data[sec] = {**data[sec], **{k: v for k, v in vals.items() if v is not None}}
+    return from_dict(RunConfig, data)
+
+
+def to_toml(cfg: RunConfig) -> str:
+    """Serialise a config as TOML (None values are left out)."""
+
+    def emit(d: dict, prefix: str) -> list[str]:
+        lines, tables = [], []
+        for k, v in d.items():
+            if isinstance(v, dict):
+                tables.append((k, v))
+            elif v is not None:
+                lines.append(f"{k} = {_toml_value(v)}")
+        out = ([f"[{prefix}]"] if prefix and lines else []) + lines
+        for k, v in tables:
+            sub = emit(v, f"{prefix}.{k}" if prefix else k)
+            if sub:
+                out += [""] + sub
+        return out
+
+    return "\n".join(emit(cfg.to_dict(), "")) + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)

@@ -1,0 +1,577 @@
+"""An exchanger discharge run: fill with the outlet closed, open it, keep the bed full by
+re-inserting discharged particles at the top, measure, and write the outputs.
+
+Outputs in the run directory:
+``config.toml`` (resolved), ``timeseries.csv`` (one row per sensor interval, flushed as
+written), ``summary.json`` (status, steady-state means ± standard errors, packing fraction,
+residence times, timings, version, seed), ``flow.gif`` (+ ``frames/`` if asked),
+``vtk/*.vtu`` (optional), ``checkpoint.npz`` (end state; resumable).
+"""
+
+import csv
+import json
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import geometry as geo
+from taichi_dem import __version__
+from taichi_dem.config import RunConfig, to_toml
+from taichi_dem.errors import ConfigError, SimulationError
+from taichi_dem.sensors import AreaBox, area_velocities, batch_mean, mser_truncation
+
+BAND_COUNT = 4
+SERIES_AREAS = ("a", "b", "c", "d")
+
+
+def load_geometry(cfg: RunConfig) -> "geo.ExchangerGeometry":
+    """The run's exchanger geometry (preset or TOML path), with an outlet-width override."""
+    g = geo.load_exchanger(cfg.run.geometry)
+    if cfg.run.outlet_width_mm is not None:
+        g = g.with_outlet_width(cfg.run.outlet_width_mm * 1e-3)
+    d = 2 * cfg.particles.radius * (1 + cfg.particles.size_spread)
+    if g.outlet_width < d:
+        raise ConfigError(f"run.outlet_width_mm = {g.outlet_width * 1e3:.3g} mm is narrower than the largest "
+                          f"particle (diameter {d * 1e3:.3g} mm)")
+    return g
+
+
+class FreeSpace:
+    """Point-in-fluid-space test and region volumes for an exchanger (plain numpy)."""
+
+    def __init__(self, g):
+        self.g = g
+        xl, xr = g.slot_edges
+        self.xl, self.xr = xl, xr
+        wh = g.wedge_height
+        # left wedge line through (0, wh) and (xl, 0); unit normal pointing into the fluid
+        self.nl = np.array([wh, xl]) / math.hypot(wh, xl)
+        self.nr = np.array([-wh, g.width - xr]) / math.hypot(wh, g.width - xr)
+
+    def clearance(self, x, z, r):
+        """Mask of (x, z) points where a sphere of radius r fits (ignores y)."""
+        g = self.g
+        ok = (x >= r) & (x <= g.width - r) & (z >= r)
+        ok &= (x * self.nl[0] + (z - g.wedge_height) * self.nl[1]) >= r
+        ok &= ((x - g.width) * self.nr[0] + (z - g.wedge_height) * self.nr[1]) >= r
+        for t in g.tubes:
+            ok &= np.hypot(x - t.x, z - t.z) >= t.radius + r
+        return ok
+
+    def region_volume(self, z0, z1, h=2.5e-4):
+        """Fluid volume between heights z0 and z1 [m³] (midpoint rule on an x–z grid)."""
+        xs = np.arange(h / 2, self.g.width, h)
+        zs = np.arange(z0 + h / 2, z1, h)
+        x, z = np.meshgrid(xs, zs)
+        return float(self.clearance(x, z, 0.0).sum() * h * h * self.g.depth)
+
+
+@dataclass
+class RunState:
+    """Host-side bookkeeping of an exchanger run (saved with checkpoints)."""
+
+    phase: str = "fill"
+    t_open: float | None = None
+    t_insert: np.ndarray | None = None
+    generation: np.ndarray | None = None
+    recycled: np.ndarray | None = None
+    pending: int = 0
+    discharged_mass: float = 0.0
+    discharged_count: int = 0
+    last_discharge_t: float = 0.0
+    residence: list = field(default_factory=list)
+    residence_recycled: list = field(default_factory=list)
+
+
+class ExchangerRun:
+    """Builds the Simulation for an exchanger and drives fill → discharge with recycling.
+
+    Parameters
+    ----------
+    cfg : RunConfig
+    out_dir : path
+        Created if missing; existing outputs in it are overwritten.
+    progress : bool
+        Show a rich progress bar.
+    """
+
+    def __init__(self, cfg: RunConfig, out_dir, progress: bool = False):
+        from taichi_dem import Interaction, Material, Simulation, walls_from_specs
+
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.progress = progress
+        self.g = load_geometry(cfg)
+        self.space = FreeSpace(self.g)
+        self.rng = np.random.default_rng(cfg.run.seed)
+        p, m, s = cfg.particles, cfg.model, cfg.model.stiffness_scale
+        self.r = p.radius
+        self.r_max = p.radius * (1 + p.size_spread)
+        mats = [
+            Material("particle", p.density, p.youngs_modulus * s, p.poisson),
+            Material("steel", cfg.materials.steel.density, cfg.materials.steel.youngs_modulus * s,
+                     cfg.materials.steel.poisson),
+            Material("glass", cfg.materials.glass.density, cfg.materials.glass.youngs_modulus * s,
+                     cfg.materials.glass.poisson),
+        ]
+        inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping)
+                 for other, c in (("particle", m.particle_particle), ("steel", m.particle_steel),
+                                  ("glass", m.particle_glass))]
+        # Side walls reach above the top so a lattice fill (looser than the settled bed) fits.
+        self.headroom = 0.45 * (self.g.height - self.g.wedge_height) + 4 * self.r_max
+        specs = geo.wall_specs(self.g, gate_open=False, headroom=self.headroom)
+        self.walls = walls_from_specs(specs)
+        lo, hi = geo.bounding_box(self.g, headroom=self.headroom)
+        margin = 4 * self.r_max
+        self.domain = (np.array(lo) - margin, np.array(hi) + margin)
+        self.capacity = cfg.run.max_particles or self._estimate_capacity()
+        self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
+                              arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
+                              domain=self.domain, check_interval=200)
+        self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
+        self.st = RunState()
+        self.st.t_insert = np.zeros(self.capacity)
+        self.st.generation = np.zeros(self.capacity, np.int64)
+        self.st.recycled = np.zeros(self.capacity, bool)
+        self.rows: list[dict] = []
+        self.timings = {"fill_s": 0.0, "discharge_s": 0.0, "output_s": 0.0}
+        self.status = "running"
+        self.message = ""
+        self._prev = None
+        self._recorder = None
+        self._csv = None
+
+    # ------------------------------------------------------------------ filling
+    def _estimate_capacity(self) -> int:
+        v_p = 4 / 3 * math.pi * self.r**3
+        lattice_vol = self.g.free_volume() + self.g.width * self.g.depth * self.headroom
+        return int(1.15 * lattice_vol * (math.pi / 6) / v_p / 1.05**3) + 1000
+
+    def _radii(self, n):
+        sp = self.cfg.particles.size_spread
+        return self.r * (1 + sp * self.rng.uniform(-1, 1, n)) if sp > 0 else np.full(n, self.r)
+
+    def _bands(self, z):
+        return np.clip((z / self.g.height * BAND_COUNT).astype(int), 0, BAND_COUNT - 1)
+
+    def lattice_points(self, z_top):
+        """Simple-cubic lattice (spacing 1.05 d_max, jittered) filling the fluid space up to z_top."""
+        s = 2 * self.r_max * 1.05
+        rm = self.r_max
+        xs = np.arange(rm * 1.02, self.g.width - rm, s)
+        ys = np.arange(rm * 1.02, self.g.depth - rm, s)
+        zs = np.arange(rm * 1.02, z_top, s)
+        x, y, z = (a.ravel() for a in np.meshgrid(xs, ys, zs, indexing="ij"))
+        jitter = 0.02 * rm * self.rng.uniform(-1, 1, (len(x), 3))
+        x, y, z = x + jitter[:, 0], y + jitter[:, 1], z + jitter[:, 2]
+        ok = self.space.clearance(x, z, rm * 1.01) & (y >= rm) & (y <= self.g.depth - rm)
+        return np.stack([x[ok], y[ok], z[ok]], 1)
+
+    def fill(self):
+        """Fill with the outlet closed (lattice + settle, or pour as the paper does)."""
+        if self.cfg.run.fill == "lattice":
+            pts = self.lattice_points(self.g.height + self.headroom - 2 * self.r_max)
+            self._add(pts)
+            self._advance_phase(self.cfg.run.settle_s, "fill")
+        else:
+            t_end = self.sim.time + self.cfg.run.settle_s
+            while self.sim.time < t_end - 1e-12:
+                self._insert_top(10**9, velocity=-0.5)
+                self._advance_phase(min(0.02, t_end - self.sim.time), "fill")
+        self._strike_off()
+
+    def _strike_off(self):
+        """Remove particles above the rim (z > height), like levelling a filled beaker."""
+        s = self.sim.state()
+        over = np.flatnonzero(s["active"] & (s["position"][:, 2] > self.g.height - self.r))
+        if len(over):
+            self.sim.remove_particles(over)
+
+    def _add(self, pts, velocity=0.0, recycled=False):
+        if len(pts) == 0:
+            return np.zeros(0, int)
+        rad = self._radii(len(pts))
+        tag = self._bands(pts[:, 2]) if not recycled else np.full(len(pts), BAND_COUNT - 1)
+        idx = self.sim.add_particles(pts, rad, "particle", velocity=[0, 0, velocity], tag=tag)
+        self.st.t_insert[idx] = self.sim.time
+        self.st.generation[idx] += 1
+        self.st.recycled[idx] = recycled
+        return idx
+
+    def _insert_top(self, n, velocity=0.0, recycled=False) -> int:
+        """Insert up to n particles in free spots of the top slab; returns how many fit."""
+        if n <= 0:
+            return 0
+        g, rm = self.g, self.r_max
+        z_lo, z_hi = g.height - 6 * rm, g.height - rm
+        s = self.sim.state()
+        a = s["active"] & (s["position"][:, 2] > z_lo - 2 * rm)
+        existing = s["position"][a]
+        cell = 2 * rm
+        grid: dict = {}
+        for p in existing:
+            grid.setdefault(tuple((p // cell).astype(int)), []).append(p)
+        placed = []
+        tries = min(20 * n, 20000)
+        cand = np.column_stack([self.rng.uniform(rm, g.width - rm, tries), self.rng.uniform(rm, g.depth - rm, tries),
+                                self.rng.uniform(z_lo, z_hi, tries)])
+        cand = cand[np.argsort(cand[:, 2])]  # lowest first: fill the holes of the surface
+        ok = self.space.clearance(cand[:, 0], cand[:, 2], rm)
+        d2 = (2 * rm) ** 2
+        for p in cand[ok]:
+            c = (p // cell).astype(int)
+            hit = False
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for dz in (-1, 0, 1):
+                        for q in grid.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
+                            if (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2 < d2:
+                                hit = True
+                                break
+                        if hit:
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+            if not hit:
+                placed.append(p)
+                grid.setdefault(tuple(c), []).append(p)
+                if len(placed) >= n:
+                    break
+        free = self.capacity - self.sim.particles.count()
+        placed = placed[: max(0, free)]
+        self._add(np.array(placed).reshape(-1, 3), velocity, recycled)
+        return len(placed)
+
+    # ------------------------------------------------------------------ running
+    def _advance_phase(self, duration, phase):
+        """Advance ``duration`` seconds in chunks between sensor/frame/recycle events."""
+        sim = self.sim
+        cfg = self.cfg
+        t_end = sim.time + duration
+        self.st.phase = phase
+        while sim.time < t_end - 0.5 * sim.dt if sim.dt else sim.time < t_end:
+            sim._setup()
+            dt = sim.dt
+            t_next = min(t_end, self._next_event())
+            steps = max(1, int(round((t_next - sim.time) / dt)))
+            t0 = _time.perf_counter()
+            sim.run(steps=steps)
+            self.timings[f"{phase}_s"] = self.timings.get(f"{phase}_s", 0.0) + _time.perf_counter() - t0
+            self._events()
+            if self._bar is not None:
+                self._bar.update(self._task, completed=self._elapsed(),
+                                 info=f"N={sim.particles.count():,}  Q={self._q_so_far():.1f} g/s")
+            if self.status == "jammed":
+                return
+        del cfg
+
+    _bar = None
+    _task = None
+
+    def _elapsed(self):
+        return self.sim.time
+
+    def _q_so_far(self):
+        if self.st.t_open is None or self.sim.time <= self.st.t_open:
+            return 0.0
+        return 1e3 * self.st.discharged_mass / (self.sim.time - self.st.t_open)
+
+    def _next_event(self):
+        o = self.cfg.output
+        t = self.sim.time + 1e-12
+        cands = [self._next_multiple(t, o.sensor_interval_s)]
+        if o.frame_interval_s > 0:
+            cands.append(self._next_multiple(t, o.frame_interval_s))
+        if o.vtk_interval_s > 0:
+            cands.append(self._next_multiple(t, o.vtk_interval_s))
+        if self.st.phase == "discharge":
+            cands.append(self._next_multiple(t, self.cfg.run.recycle_interval_s))
+        return min(cands)
+
+    @staticmethod
+    def _next_multiple(t, step):
+        return (math.floor(t / step + 1e-9) + 1) * step
+
+    @staticmethod
+    def _due(t, step, dt):
+        if step <= 0:
+            return False
+        k = round(t / step)
+        return abs(t - k * step) < 0.5 * dt + 1e-12
+
+    def _events(self):
+        sim, o = self.sim, self.cfg.output
+        t, dt = sim.time, sim.dt
+        self._collect_discharge()
+        if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
+            self._recycle()
+        t0 = _time.perf_counter()
+        if self._due(t, o.sensor_interval_s, dt):
+            self._sample()
+        if self._due(t, o.frame_interval_s, dt):
+            self._frame()
+        if self._due(t, o.vtk_interval_s, dt):
+            self._vtk()
+        self.timings["output_s"] += _time.perf_counter() - t0
+
+    def _collect_discharge(self):
+        rec = self.sim.discharged()
+        if len(rec):
+            st = self.st
+            st.discharged_mass += float(rec["mass"].sum())
+            st.discharged_count += len(rec)
+            st.last_discharge_t = float(rec["time"].max())
+            res = rec["time"] - st.t_insert[rec["id"]]
+            st.residence += res[~st.recycled[rec["id"]]].tolist()
+            st.residence_recycled += res[st.recycled[rec["id"]]].tolist()
+            st.pending += len(rec)
+            self._interval_mass = getattr(self, "_interval_mass", 0.0) + float(rec["mass"].sum())
+        if (self.st.phase == "discharge" and self.st.t_open is not None
+                and self.sim.time - max(self.st.last_discharge_t, self.st.t_open) > self.cfg.run.jam_time_s):
+            self.status = "jammed"
+            self.message = (f"no particle left through the outlet for {self.cfg.run.jam_time_s} s "
+                            f"(t = {self.sim.time:.3f} s): the outlet jammed")
+
+    def _recycle(self):
+        if self.cfg.run.recycle and self.st.pending > 0:
+            self.st.pending -= self._insert_top(self.st.pending, recycled=True)
+
+    def _sample(self):
+        s = self.sim.state()
+        a = s["active"]
+        t = self.sim.time
+        gen = self.st.generation
+        if self._prev is not None:
+            t_prev, pos_prev, gen_prev, act_prev = self._prev
+            both = a & act_prev & (gen == gen_prev)
+            v = (s["position"] - pos_prev) / (t - t_prev)
+        else:
+            both = a
+            v = s["velocity"]
+        self._prev = (t, s["position"].copy(), gen.copy(), a.copy())
+        pos, rad, vel = s["position"][both], s["radius"][both], v[both]
+        av = area_velocities(pos, vel, rad, self.areas, self.g.depth)
+        interval_mass = getattr(self, "_interval_mass", 0.0)
+        self._interval_mass = 0.0
+        dt_s = self.cfg.output.sensor_interval_s
+        row = {
+            "t_s": round(t, 9),
+            "phase": self.st.phase,
+            "gate_open": int(self.st.t_open is not None),
+            "n_particles": int(a.sum()),
+            "discharged_g": 1e3 * self.st.discharged_mass,
+            "mass_flow_gps": 1e3 * interval_mass / dt_s if self.st.phase == "discharge" else 0.0,
+            "kinetic_energy_j": self.sim.kinetic_energy(),
+        }
+        for k in SERIES_AREAS:
+            vw, nw, vb, nb = av.get(k, (np.nan, 0, np.nan, 0))
+            row[f"v_{k}_wall_mm_s"] = vw
+            row[f"v_{k}_bulk_mm_s"] = vb
+        speed = np.linalg.norm(vel, axis=1)
+        row["stagnant_fraction"] = float(np.mean(speed < 5e-4)) if len(speed) else np.nan
+        row["wall_time_s"] = round(_time.perf_counter() - self._t_start, 3)
+        self.rows.append(row)
+        if self._csv is None:
+            self._csv_file = (self.out / "timeseries.csv").open("w", newline="")
+            self._csv = csv.DictWriter(self._csv_file, fieldnames=list(row))
+            self._csv.writeheader()
+        self._csv.writerow(row)
+        self._csv_file.flush()
+
+    # ------------------------------------------------------------------ pictures & files
+    def _segments(self):
+        g = self.g
+        xl, xr = g.slot_edges
+        top = g.height
+        front = [((0, top), (0, g.wedge_height)), ((0, g.wedge_height), (xl, 0)), ((xr, 0), (g.width, g.wedge_height)),
+                 ((g.width, g.wedge_height), (g.width, top))]
+        side = [((0, 0), (0, top)), ((g.depth, 0), (g.depth, top))]
+        return front, side
+
+    def _frame(self):
+        if self.cfg.output.frame_interval_s <= 0:
+            return
+        from taichi_dem import render
+
+        if self._recorder is None:
+            lo, hi = ((0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max))
+            hpx = self.cfg.output.frame_height_px
+            front = render.Renderer((lo, hi), view="front", height_px=hpx)
+            side = render.Renderer((lo, hi), view="side", height_px=hpx)
+            seg_f, seg_s = self._segments()
+            frames_dir = self.out / "frames" if self.cfg.output.save_pngs else None
+            self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
+                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir)
+        s = self.sim.state()
+        a = s["active"]
+        if self.cfg.output.color_by == "speed":
+            colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(s["velocity"][a], axis=1), vmax=50.0)
+        else:
+            colors = render.colors_by_band(s["tag"][a])
+        cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self._q_so_far():.1f} g/s"
+        self._recorder.capture(s["position"][a], s["radius"][a], colors, caption=cap)
+
+    def _vtk(self):
+        import meshio
+
+        s = self.sim.state()
+        a = s["active"]
+        d = self.out / "vtk"
+        d.mkdir(exist_ok=True)
+        pts = s["position"][a]
+        cells = [("vertex", np.arange(len(pts)).reshape(-1, 1))]
+        meshio.write_points_cells(
+            str(d / f"particles_{len(list(d.glob('*.vtu'))):05d}.vtu"), pts, cells,
+            point_data={"velocity": s["velocity"][a], "radius": s["radius"][a], "tag": s["tag"][a].astype(np.int32)})
+
+    # ------------------------------------------------------------------ main
+    def execute(self) -> dict:
+        """Fill, open the outlet, discharge with recycling; always writes summary.json."""
+        self._t_start = _time.perf_counter()
+        (self.out / "config.toml").write_text(to_toml(self.cfg))
+        bar = None
+        if self.progress:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                           TextColumn("t = {task.completed:.2f}/{task.total:.2f} s"), TextColumn("{task.fields[info]}"),
+                           TimeRemainingColumn())
+            bar.start()
+            self._bar = bar
+            self._task = bar.add_task(self.g.name, total=self.cfg.run.settle_s + self.cfg.run.discharge_s, info="")
+        try:
+            self.fill()
+            self.fill_state = self._bed_state()
+            self.sim.set_gate("outlet", True)
+            self.st.t_open = self.sim.time
+            self.st.last_discharge_t = self.sim.time
+            self._advance_phase(self.cfg.run.discharge_s, "discharge")
+            if self.status == "running":
+                self.status = "ok"
+        except KeyboardInterrupt:
+            self.status = "interrupted"
+            self.message = f"interrupted by the user at t = {self.sim.time:.3f} s"
+        except SimulationError as e:
+            self.status = "failed"
+            self.message = str(e)
+        finally:
+            if bar is not None:
+                bar.stop()
+            summary = self.finish()
+        if self.status == "failed":
+            raise SimulationError(self.message)
+        return summary
+
+    def _bed_state(self) -> dict:
+        s = self.sim.state()
+        a = s["active"]
+        pos, rad = s["position"][a], s["radius"][a]
+        z0, z1 = self.g.wedge_height, self.g.height - 4 * self.r_max
+        vol = self.space.region_volume(z0, z1)
+        sel = (pos[:, 2] >= z0) & (pos[:, 2] < z1)
+        phi = float(np.sum(4 / 3 * np.pi * rad[sel] ** 3) / vol) if vol > 0 else float("nan")
+        return {"particles": int(a.sum()), "packing_fraction": phi,
+                "bulk_density_kg_m3": phi * self.cfg.particles.density}
+
+    def steady_stats(self) -> dict:
+        rows = [r for r in self.rows if r["phase"] == "discharge"]
+        if len(rows) < 4:
+            return {"detected": False, "reason": f"only {len(rows)} discharge samples"}
+        q = np.array([r["mass_flow_gps"] for r in rows])
+        k = mser_truncation(q)
+        steady = rows[k:]
+        out = {"detected": True, "start_s": steady[0]["t_s"], "end_s": steady[-1]["t_s"], "samples": len(steady),
+               "start_after_opening_s": steady[0]["t_s"] - (self.st.t_open or 0.0)}
+        m, e, n = batch_mean([r["mass_flow_gps"] for r in steady])
+        out["mass_flow_gps"] = {"mean": m, "stderr": e}
+        m, e, n = batch_mean([r["n_particles"] for r in steady])
+        out["particles"] = {"mean": m, "stderr": e}
+        m, e, n = batch_mean([r["stagnant_fraction"] for r in steady])
+        out["stagnant_fraction"] = {"mean": m, "stderr": e}
+        areas = {}
+        for a in SERIES_AREAS:
+            if all(not np.isfinite(r[f"v_{a}_wall_mm_s"]) for r in steady):
+                continue
+            areas[a] = {}
+            for layer in ("wall", "bulk"):
+                m, e, n = batch_mean([r[f"v_{a}_{layer}_mm_s"] for r in steady])
+                areas[a][layer] = {"mean": m, "stderr": e}
+        out["area_velocity_mm_s"] = areas
+        return out
+
+    def finish(self) -> dict:
+        if self._csv is not None:
+            self._csv_file.close()
+        gif = None
+        if self._recorder is not None and self._recorder.count > 0:
+            gif = self.out / "flow.gif"
+            self._recorder.save_gif(gif, fps=10)
+        ckpt = None
+        try:
+            ckpt = self.out / "checkpoint.npz"
+            self.sim.save_checkpoint(ckpt, extra=self._host_state())
+        except Exception as e:  # a broken state must not hide the summary
+            ckpt = None
+            self.message += f" (checkpoint not written: {e})"
+        res = np.array(self.st.residence_recycled or self.st.residence)
+
+        def stats(x):
+            x = np.asarray(x)
+            if len(x) == 0:
+                return {"n": 0}
+            return {"n": int(len(x)), "mean_s": float(x.mean()), "median_s": float(np.median(x)),
+                    "p10_s": float(np.percentile(x, 10)), "p90_s": float(np.percentile(x, 90))}
+
+        bed = self._bed_state() if self.sim.dt is not None else {}
+        summary = {
+            "tdem_version": __version__,
+            "status": self.status,
+            "message": self.message,
+            "seed": self.cfg.run.seed,
+            "geometry": {"name": self.g.name, "outlet_width_mm": self.g.outlet_width * 1e3,
+                         "depth_mm": self.g.depth * 1e3, "tubes": len(self.g.tubes),
+                         "free_volume_mm3": self.g.free_volume() * 1e9},
+            "simulation": {"dt_s": self.sim.dt, "steps": self.sim.steps, "time_s": self.sim.time,
+                           "capacity": self.capacity, "arch": self.cfg.run.arch,
+                           "precision": self.cfg.run.precision, "stiffness_scale": self.cfg.model.stiffness_scale,
+                           "neighbor_builds": self.sim.grid.builds if self.sim.grid else 0},
+            "fill": getattr(self, "fill_state", None),
+            "end": bed,
+            "discharge": {"opened_at_s": self.st.t_open, "discharged_g": 1e3 * self.st.discharged_mass,
+                          "discharged_particles": self.st.discharged_count},
+            "steady": self.steady_stats(),
+            "residence_time": {"recycled": stats(self.st.residence_recycled), "initial": stats(self.st.residence)},
+            "outputs": {"timeseries": "timeseries.csv", "gif": gif.name if gif else None,
+                        "checkpoint": ckpt.name if ckpt else None},
+            "timings_s": {**{k: round(v, 3) for k, v in self.timings.items()},
+                          "total": round(_time.perf_counter() - self._t_start, 3)},
+        }
+        del res
+        (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+        return summary
+
+    def _host_state(self) -> dict:
+        st = self.st
+        return {"t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled,
+                "phase": np.array(st.phase), "t_open": np.array(np.nan if st.t_open is None else st.t_open)}
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o))
+
+
+def run_exchanger(cfg: RunConfig, out_dir, progress: bool = False) -> dict:
+    """Run one exchanger discharge and return its summary (also written to summary.json)."""
+    return ExchangerRun(cfg, out_dir, progress=progress).execute()
