@@ -66,11 +66,11 @@ def _print_summary(s: dict, out: Path) -> None:
 
 def _run_one(cfg, out: Path, quiet: bool) -> dict:
     from taichi_dem.errors import ConfigError, SimulationError
-    from taichi_dem.exchanger import run_exchanger
+    from taichi_dem.exchanger import run_exchanger  # noqa: I001
 
     try:
         s = run_exchanger(cfg, out, progress=not quiet)
-    except ConfigError as e:
+    except (ConfigError, ValueError, FileNotFoundError) as e:  # GeometryError is a ValueError
         _fail(str(e))
     except SimulationError as e:
         typer.secho(f"run stopped: {e}", fg=typer.colors.RED, err=True)
@@ -150,7 +150,8 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
     fit = beverloo_report(rows, base)
     (out / "beverloo.json").write_text(json.dumps(fit, indent=2))
     if fit["ok"]:
-        typer.echo(f"Beverloo slot fit: C = {fit['C']:.3f} ± {fit['C_err']:.3f}, k = {fit['k']:.2f} ± {fit['k_err']:.2f}")
+        typer.echo(f"Beverloo slot fit: C = {fit['C']:.3f} ± {fit['C_err']:.3f}, "
+                   f"k = {fit['k']:.2f} ± {fit['k_err']:.2f}")
     else:
         typer.echo(f"Beverloo fit not possible: {fit['reason']}")
     if fit.get("jammed_widths_mm"):

@@ -38,13 +38,13 @@ Example (every key optional; these are the defaults)::
 """
 
 import dataclasses
-import tomllib
 import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from taichi_dem.errors import ConfigError
+import tomllib
 
+from taichi_dem.errors import ConfigError
 
 #: names of taichi_dem.contact.ROLLING (kept here so loading a config does not import Taichi)
 ROLLING_MODELS = ("none", "constant_torque", "epsd")

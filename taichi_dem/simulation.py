@@ -155,6 +155,9 @@ class Simulation:
         self.ws_id = ti.field(ti.i32, shape=shape)
         self.ws_ft, self.ws_mr = vec3.field(shape=shape), vec3.field(shape=shape)
         self.ws_id.fill(-1)
+        self.ws_mask = ti.field(ti.i32, shape=self.capacity)
+        if self.walls.count > 31:
+            raise ConfigError(f"at most 31 walls are supported, got {self.walls.count}")
 
         self.disp = ti.field(self.fp, shape=2)  # max displacement since build: now, after next drift
         self.flags = ti.field(ti.i32, shape=4)  # 0 wall-slot overflow, 1 first NaN, 2 first escape
@@ -214,6 +217,7 @@ class Simulation:
     @ti.kernel
     def _reset_wall_slots_k(self, idx: ti.types.ndarray()):
         for k in range(idx.shape[0]):
+            self.ws_mask[idx[k]] = 0
             for s in range(self.n_wall_slots):
                 self.ws_id[idx[k], s] = -1
                 self.ws_ft[idx[k], s] = ti.Vector([0.0, 0.0, 0.0])
@@ -267,38 +271,43 @@ class Simulation:
     @ti.func
     def _wall_contact(self, i, wid, delta, n, dt):
         st = self.particles
-        found, free = -1, -1
-        for s in range(self.n_wall_slots):
-            if self.ws_id[i, s] == wid:
-                found = s
-            elif self.ws_id[i, s] == -1 and free == -1:
-                free = s
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
-        if delta > 0.0:
-            s = found
-            if s == -1:
-                s = free
+        # bit wid of ws_mask says a history slot is held for wall wid: untouched walls cost nothing
+        held = (self.ws_mask[i] >> wid) & 1
+        if delta > 0.0 or held == 1:
+            found, free = -1, -1
+            for s in range(self.n_wall_slots):
+                if self.ws_id[i, s] == wid:
+                    found = s
+                elif self.ws_id[i, s] == -1 and free == -1:
+                    free = s
+            if delta > 0.0:
+                s = found
                 if s == -1:
-                    self.flags[0] = 1
-                else:
-                    self.ws_id[i, s] = wid
-                    self.ws_ft[i, s] = ti.Vector([0.0, 0.0, 0.0])
-                    self.ws_mr[i, s] = ti.Vector([0.0, 0.0, 0.0])
-            if s >= 0:
-                r = st.radius[i]
-                m = st.mass[i]
-                p = self.pair[st.material[i], self.wall_mat[wid]]
-                zero = ti.Vector([0.0, 0.0, 0.0])
-                f, t, fh, mh = self._resolve_contact(
-                    delta, n, st.vel[i], zero, st.omega[i], zero, r - delta, 0.0, r, m,
-                    st.inertia[i] + m * r * r, p, self.ws_ft[i, s], self.ws_mr[i, s], dt)
-                self.ws_ft[i, s] = fh
-                self.ws_mr[i, s] = mh
-        elif found >= 0:
-            self.ws_id[i, found] = -1
-            self.ws_ft[i, found] = ti.Vector([0.0, 0.0, 0.0])
-            self.ws_mr[i, found] = ti.Vector([0.0, 0.0, 0.0])
+                    s = free
+                    if s == -1:
+                        self.flags[0] = 1
+                    else:
+                        self.ws_id[i, s] = wid
+                        self.ws_mask[i] |= 1 << wid
+                        self.ws_ft[i, s] = ti.Vector([0.0, 0.0, 0.0])
+                        self.ws_mr[i, s] = ti.Vector([0.0, 0.0, 0.0])
+                if s >= 0:
+                    r = st.radius[i]
+                    m = st.mass[i]
+                    p = self.pair[st.material[i], self.wall_mat[wid]]
+                    zero = ti.Vector([0.0, 0.0, 0.0])
+                    f, t, fh, mh = self._resolve_contact(
+                        delta, n, st.vel[i], zero, st.omega[i], zero, r - delta, 0.0, r, m,
+                        st.inertia[i] + m * r * r, p, self.ws_ft[i, s], self.ws_mr[i, s], dt)
+                    self.ws_ft[i, s] = fh
+                    self.ws_mr[i, s] = mh
+            elif found >= 0:  # contact opened: history dropped
+                self.ws_id[i, found] = -1
+                self.ws_mask[i] &= ~(1 << wid)
+                self.ws_ft[i, found] = ti.Vector([0.0, 0.0, 0.0])
+                self.ws_mr[i, found] = ti.Vector([0.0, 0.0, 0.0])
         return f, t
 
     @ti.func
@@ -500,7 +509,7 @@ class Simulation:
             done = 1
         self.time += done * dt  # simulated time is kept in float64 whatever the precision
         self.steps += done
-        d_now, d_next = self.disp.to_numpy()[:2]
+        d_now, d_next = self.disp[0], self.disp[1]  # two scalar reads: cheaper than to_numpy
         if d_now > half:
             raise SimulationError(
                 f"a particle moved {d_now:.3g} m since the last neighbour build, more than skin/2 = "
@@ -611,7 +620,8 @@ class Simulation:
         """Write the full state (particles, contact histories, gates, clock) to an .npz file."""
         self._drain()
         a = {f"p_{k}": getattr(self.particles, k).to_numpy() for k in self._PARTICLE_FIELDS}
-        a.update(ws_id=self.ws_id.to_numpy(), ws_ft=self.ws_ft.to_numpy(), ws_mr=self.ws_mr.to_numpy(),
+        a.update(ws_mask=self.ws_mask.to_numpy(), ws_id=self.ws_id.to_numpy(), ws_ft=self.ws_ft.to_numpy(),
+                 ws_mr=self.ws_mr.to_numpy(),
                  gates=self.walls.sl_open.to_numpy(), clock=np.array([self.time, self.steps]),
                  dt=np.array(np.nan if self.dt is None else self.dt), high=np.array(self.particles.high),
                  r_max=np.array(self._r_max),
@@ -634,6 +644,7 @@ class Simulation:
             raise ConfigError(f"checkpoint capacity {d['p_pos'].shape[0]} != Simulation capacity {self.capacity}")
         for k in self._PARTICLE_FIELDS:
             getattr(self.particles, k).from_numpy(d[f"p_{k}"])
+        self.ws_mask.from_numpy(d["ws_mask"])
         self.ws_id.from_numpy(d["ws_id"])
         self.ws_ft.from_numpy(d["ws_ft"])
         self.ws_mr.from_numpy(d["ws_mr"])
@@ -692,7 +703,7 @@ class Simulation:
         """State + pair lists + wall slots, bytes per particle slot."""
         fs = 4 if self.precision == "f32" else 8
         grid = self.grid.bytes_per_particle if self.grid is not None else 0
-        return ParticleState.BYTES_PER_PARTICLE[self.precision] + grid + self.n_wall_slots * (4 + 6 * fs)
+        return ParticleState.BYTES_PER_PARTICLE[self.precision] + grid + 4 + self.n_wall_slots * (4 + 6 * fs)
 
     def __repr__(self) -> str:
         return (f"Simulation(particles={self.n_active}/{self.capacity}, walls={self.walls.count}, "

@@ -32,6 +32,7 @@ class ParticleState:
         if capacity < 1:
             raise ConfigError(f"capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
+        self.np_fp = np.float32 if fp == ti.f32 else np.float64  # host arrays match the fields
         vec3 = ti.types.vector(3, fp)
         n = self.capacity
         self.pos, self.vel, self.omega = vec3.field(shape=n), vec3.field(shape=n), vec3.field(shape=n)
@@ -107,9 +108,10 @@ class ParticleState:
         mass = density * (4.0 / 3.0) * math.pi * rad**3
         inertia = 0.4 * mass * rad**2  # solid sphere, I = 2/5 m R²
         idx = self.free_slots(n).astype(np.int32)
+        f = self.np_fp
         self._write(
-            idx, np.ascontiguousarray(pos), np.ascontiguousarray(vel, dtype=np.float64),
-            np.ascontiguousarray(om, dtype=np.float64), rad, mass, inertia,
+            idx, np.ascontiguousarray(pos, dtype=f), np.ascontiguousarray(vel, dtype=f),
+            np.ascontiguousarray(om, dtype=f), rad.astype(f), mass.astype(f), inertia.astype(f),
             np.full(n, material_id, np.int32), np.ascontiguousarray(tags, dtype=np.int32),
         )
         if n:

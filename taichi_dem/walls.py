@@ -149,6 +149,7 @@ def walls_from_specs(specs: list[dict]) -> list:
         allowed = set(cls.__dataclass_fields__)
         extra = set(s) - allowed
         if extra:
-            raise ConfigError(f"{kind} wall {s.get('name', '')!r}: unknown keys {sorted(extra)}; allowed {sorted(allowed)}")
+            raise ConfigError(
+                f"{kind} wall {s.get('name', '')!r}: unknown keys {sorted(extra)}; allowed {sorted(allowed)}")
         out.append(cls(**s))
     return out

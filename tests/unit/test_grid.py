@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from taichi_dem import Interaction, Material, Plane, Simulation
+from taichi_dem import Interaction, Material, Simulation
 from taichi_dem.runtime import reset
 
 MAT = Material("m", 2500.0, 1e7, 0.25)
@@ -14,7 +14,7 @@ def brute_force(pos, rad, skin):
     d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
     cut = rad[:, None] + rad[None, :] + skin
     i, j = np.nonzero(np.triu(d < cut, k=1))
-    return set(zip(i.tolist(), j.tolist()))
+    return set(zip(i.tolist(), j.tolist(), strict=False))
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
