@@ -1,0 +1,68 @@
+"""Exchanger runs on the small presets: stiffness independence, interruption, recycling."""
+
+import json
+
+import numpy as np
+import pytest
+
+from taichi_dem.config import load_config
+from taichi_dem.exchanger import ExchangerRun, run_exchanger
+
+#: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
+#: standard errors of the two short runs) when the stiffness is quadrupled.
+STIFFNESS_MARGIN = 0.10
+
+
+def mini(**run):
+    base = {"geometry": "mini", "settle_s": 0.25, "discharge_s": 0.8}
+    base.update(run)
+    return load_config(overrides={"run": base, "output": {"frame_interval_s": 0.0}})
+
+
+def test_mass_flow_does_not_depend_on_reduced_stiffness(tmp_path):
+    q = {}
+    for scale in (1e-4, 4e-4):
+        cfg = mini().replace(model={"stiffness_scale": scale})
+        s = run_exchanger(cfg, tmp_path / f"k{scale:g}")
+        assert s["status"] == "ok" and s["steady"]["detected"]
+        q[scale] = s["steady"]["mass_flow_gps"]
+    a, b = q[1e-4], q[4e-4]
+    noise = 3 * np.hypot(a["stderr"], b["stderr"])
+    assert abs(a["mean"] - b["mean"]) <= STIFFNESS_MARGIN * a["mean"] + noise, q
+
+
+def test_recycling_keeps_the_bed_full_and_counts_residence(tmp_path):
+    s = run_exchanger(mini(discharge_s=0.6), tmp_path / "r")
+    n_fill = s["fill"]["particles"]
+    assert s["discharge"]["discharged_particles"] > 50
+    assert abs(s["steady"]["particles"]["mean"] - n_fill) < 0.03 * n_fill
+    assert s["residence_time"]["initial"]["n"] > 0
+    rows = (tmp_path / "r" / "timeseries.csv").read_text().splitlines()
+    assert len(rows) > 10
+
+
+def test_interrupt_keeps_outputs(tmp_path, monkeypatch):
+    calls = {"n": 0}
+    original = ExchangerRun._sample
+
+    def sample_then_interrupt(self):
+        original(self)
+        calls["n"] += 1
+        if calls["n"] == 8:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ExchangerRun, "_sample", sample_then_interrupt)
+    out = tmp_path / "i"
+    s = run_exchanger(mini().replace(output={"frame_interval_s": 0.05}), out)
+    assert s["status"] == "interrupted"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert len((out / "timeseries.csv").read_text().splitlines()) == 1 + 8
+    assert (out / "flow.gif").exists() and (out / "checkpoint.npz").exists()
+
+
+def test_outlet_narrower_than_particle_is_refused(tmp_path):
+    from geometry import GeometryError
+
+    with pytest.raises(GeometryError, match="outlet_width"):
+        run_exchanger(mini(outlet_width_mm=3.0), tmp_path / "n")
