@@ -1,0 +1,416 @@
+"""Measurement sets: measured (or published) observables in TOML, validated and converted to SI once.
+
+A measurement set says which apparatus and particles it was measured with and lists observables. Each
+observable names the virtual experiment that predicts it (:data:`sweeps.experiments.EXPERIMENTS`) and that
+experiment's setup parameters, so a calibration can run each experiment once per distinct setup and compare
+``prediction[name]`` with ``value_si ± uncertainty_si``.
+
+Format (``assets/data/*.toml``)::
+
+    [set]
+    name = "seed_experiment"            # required
+    kind = "measured"                   # "measured" or "simulation" (someone's model output, not truth)
+    description = "..."                 # optional
+    source = "..."                      # optional: where the numbers come from
+
+    [apparatus]
+    geometry = "seed"                   # a preset in assets/exchanger/ ...
+    # ... or a full geometry block (the keys of an exchanger preset, lengths in mm):
+    # [apparatus.geometry]
+    # width_mm = 200.0
+    # depth_mm = 80.0
+    # height_mm = 430.0
+    # wedge_height_mm = 130.0
+    # outlet_width_mm = 8.8
+    # front_material = "glass"          # wall materials must be "steel" or "glass"
+    # wall_material = "steel"
+    # tube_material = "steel"
+    # [[apparatus.geometry.tubes]]
+    # x_mm = 50.0
+    # z_mm = 175.0
+    # radius_mm = 25.4
+
+    [particles]
+    diameter_mm = 4.0                   # required
+    density = 3628.14                   # kg/m3, optional (the model default otherwise)
+    youngs_modulus = 112e9              # Pa, optional
+    poisson = 0.28                      # optional
+    material = "silicon"                # optional label
+
+    [[observable]]
+    name = "mass_flow"                  # unique in the set; the key of the prediction
+    quantity = "mass_flow"              # see QUANTITIES
+    value = 140.8
+    uncertainty = 1.03                  # one standard uncertainty, same unit as value; required, > 0
+    unit = "g/s"                        # must be one of the quantity's units (converted to SI on load)
+    experiment = "discharge"            # which virtual experiment predicts it
+    note = "mean of the three runs of Table 1; uncertainty = std of the mean"   # optional
+    [observable.setup]                  # the experiment's setup parameters (see SETUP_KEYS)
+    outlet_width_mm = 8.8
+    [observable.raw]                    # optional, free-form: the raw readings it came from (not validated)
+    rate_gps = [142.65, 140.64, 139.11]
+
+A velocity observable's setup names an ``area`` ("a"–"d", derived from the tube layout) or an explicit box
+``x_mm = [x0, x1]``, ``z_mm = [z0, z1]`` (in the exchanger frame, z up from the slot), and the ``layer`` it was
+seen in: ``"wall"`` (the particles touching the glass wall, what a camera sees) or ``"bulk"``. Velocities are
+downward positive.
+
+Units: each quantity has one SI unit and a small set of accepted units (:data:`QUANTITIES`); angles are
+converted to radians, so the SI value of a repose angle is in rad. Setup keys carry their unit in the suffix
+(``_mm``, ``_deg``, ``_ml``, ``_s``) and are kept as written; experiments convert them.
+
+Errors: every problem raises :class:`DataError` (a ``ValueError``) naming the file and the offending key, e.g.
+``observable[2] 'v_a' (observable.unit): unit 'm/s2' not allowed for velocity; allowed: ['cm/s', 'm/s', 'mm/s']``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "assets" / "data"
+
+#: names of the virtual experiments (:data:`sweeps.experiments.EXPERIMENTS` has the same keys; kept here so
+#: loading data does not import Taichi)
+EXPERIMENT_NAMES = ("rolling", "repose", "beaker", "discharge")
+
+#: quantity -> (SI unit, {accepted unit: factor to SI}, experiments that can predict it)
+QUANTITIES: dict[str, tuple[str, dict[str, float], tuple[str, ...]]] = {
+    "mass_flow": ("kg/s", {"kg/s": 1.0, "g/s": 1e-3, "kg/h": 1.0 / 3600.0}, ("discharge",)),
+    "velocity": ("m/s", {"m/s": 1.0, "mm/s": 1e-3, "cm/s": 1e-2}, ("discharge",)),
+    "particle_count": ("1", {"1": 1.0, "particles": 1.0}, ("discharge",)),
+    "packing_fraction": ("1", {"1": 1.0, "%": 1e-2}, ("beaker", "discharge")),
+    "bulk_density": ("kg/m3", {"kg/m3": 1.0, "g/cm3": 1e3, "g/ml": 1e3, "g/l": 1.0}, ("beaker",)),
+    "particle_density": ("kg/m3", {"kg/m3": 1.0, "g/cm3": 1e3, "g/ml": 1e3, "g/l": 1.0}, ("beaker",)),
+    "repose_angle": ("rad", {"rad": 1.0, "deg": math.pi / 180.0}, ("repose",)),
+    "rolling_time": ("s", {"s": 1.0, "ms": 1e-3, "min": 60.0}, ("rolling",)),
+}
+
+#: experiment -> allowed setup keys (units in the suffix)
+SETUP_KEYS: dict[str, frozenset[str]] = {
+    "rolling": frozenset({"bar_length_mm", "angle_deg", "angle_uncertainty_deg", "flange_angle_deg",
+                          "bar_material", "releases"}),
+    "repose": frozenset({"pot_diameter_mm", "pot_material", "particles_poured"}),
+    "beaker": frozenset({"volume_ml", "beaker_diameter_mm", "beaker_material"}),
+    "discharge": frozenset({"outlet_width_mm", "area", "x_mm", "z_mm", "layer", "discharge_s"}),
+}
+
+WALL_MATERIALS = ("steel", "glass")
+AREAS = ("a", "b", "c", "d")
+LAYERS = ("wall", "bulk")
+
+_SET_KEYS = {"name", "kind", "description", "source"}
+_TOP_KEYS = {"set", "apparatus", "particles", "observable"}
+_APPARATUS_KEYS = {"geometry", "note"}
+_PARTICLE_KEYS = {"diameter_mm", "density", "youngs_modulus", "poisson", "material", "note"}
+_OBS_KEYS = {"name", "quantity", "value", "uncertainty", "unit", "experiment", "setup", "note", "raw"}
+_OBS_REQUIRED = ("name", "quantity", "value", "uncertainty", "unit", "experiment")
+
+
+class DataError(ValueError):
+    """A measurement set that cannot be used; the message names the file and the offending key."""
+
+
+def _freeze(d: Mapping) -> Mapping:
+    return MappingProxyType({k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class Observable:
+    """One measured (or published) number with its uncertainty and the experiment that predicts it.
+
+    Attributes
+    ----------
+    name : str
+        Unique in its set; the key under which the experiment returns its prediction.
+    quantity : str
+        A key of :data:`QUANTITIES`.
+    value, uncertainty : float
+        As written in the file, in ``unit``.
+    unit : str
+        The file's unit.
+    experiment : str
+        One of :data:`EXPERIMENT_NAMES`.
+    setup : Mapping
+        The experiment's setup parameters (read-only; lists become tuples).
+    value_si, uncertainty_si : float
+        Converted once to the quantity's SI unit ``si_unit``.
+    note : str
+    raw : Mapping
+        The raw readings it came from (provenance, not validated).
+    """
+
+    name: str
+    quantity: str
+    value: float
+    uncertainty: float
+    unit: str
+    experiment: str
+    setup: Mapping = field(default_factory=lambda: MappingProxyType({}))
+    value_si: float = math.nan
+    uncertainty_si: float = math.nan
+    si_unit: str = ""
+    note: str = ""
+    raw: Mapping = field(default_factory=lambda: MappingProxyType({}))
+
+    def setup_key(self) -> tuple:
+        """Hashable form of the setup: observables with equal keys share one experiment run.
+
+        The measurement-window keys of a discharge velocity (area, box, layer) do not change the run and are
+        left out.
+        """
+        skip = {"area", "x_mm", "z_mm", "layer"} if self.experiment == "discharge" else set()
+        return (self.experiment,) + tuple(sorted((k, v) for k, v in self.setup.items() if k not in skip))
+
+    def request(self) -> dict:
+        """What an experiment needs to predict this observable: name, quantity and the setup entries."""
+        return {"name": self.name, "quantity": self.quantity, **dict(self.setup)}
+
+
+@dataclass(frozen=True)
+class MeasurementSet:
+    """A validated measurement set (see the module docstring for the TOML format).
+
+    Attributes
+    ----------
+    name, kind, description, source : str
+    geometry : str or Mapping
+        A preset name, or a full geometry block (mm keys, as an exchanger preset).
+    particles : Mapping
+        ``diameter_mm`` and optionally ``density``, ``youngs_modulus``, ``poisson``, ``material``.
+    observables : tuple of Observable
+    path : str
+        The file it was loaded from ("" for a dict).
+    """
+
+    name: str
+    kind: str
+    geometry: str | Mapping
+    particles: Mapping
+    observables: tuple[Observable, ...]
+    description: str = ""
+    source: str = ""
+    path: str = ""
+
+    def __getitem__(self, name: str) -> Observable:
+        for o in self.observables:
+            if o.name == name:
+                return o
+        raise KeyError(f"{self.name}: no observable {name!r}; have {[o.name for o in self.observables]}")
+
+    def names(self) -> list[str]:
+        return [o.name for o in self.observables]
+
+    def by_experiment(self) -> dict[str, tuple[Observable, ...]]:
+        """Observables grouped by the experiment that predicts them (in file order)."""
+        out: dict[str, list[Observable]] = {}
+        for o in self.observables:
+            out.setdefault(o.experiment, []).append(o)
+        return {k: tuple(v) for k, v in out.items()}
+
+    def apparatus(self) -> dict:
+        """The set's apparatus and particles in the form the experiments take in ``setup``."""
+        geom = self.geometry if isinstance(self.geometry, str) else _thaw(self.geometry)
+        return {"geometry": geom, "particles": dict(self.particles)}
+
+    def runs(self) -> list[tuple[str, dict]]:
+        """One (experiment, setup) per distinct experiment setup, with the observables it must predict.
+
+        ``setup`` = apparatus + particles + the shared setup parameters + ``observables``: a list of
+        :meth:`Observable.request` dicts. Pass it to ``EXPERIMENTS[experiment](model, setup, ...)``.
+        """
+        groups: dict[tuple, list[Observable]] = {}
+        for o in self.observables:
+            groups.setdefault(o.setup_key(), []).append(o)
+        out = []
+        for key, obs in groups.items():
+            setup = {**self.apparatus(), **dict(key[1:]), "observables": [o.request() for o in obs]}
+            out.append((key[0], setup))
+        return out
+
+
+def _thaw(m):
+    if isinstance(m, Mapping):
+        return {k: _thaw(v) for k, v in m.items()}
+    if isinstance(m, (list, tuple)):
+        return [_thaw(v) for v in m]
+    return m
+
+
+def _number(v, where: str, src: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise DataError(f"{src}: {where} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _unknown(d: Mapping, allowed, where: str, src: str) -> None:
+    bad = sorted(set(d) - set(allowed))
+    if bad:
+        raise DataError(f"{src}: unknown key {where}{bad[0]!r}; allowed: {sorted(allowed)}")
+
+
+def _check_geometry(block, src: str):
+    if isinstance(block, str):
+        from geometry.exchanger import available_presets
+
+        if block not in available_presets():
+            raise DataError(f"{src}: apparatus.geometry: no preset {block!r}; available: {available_presets()}")
+        return block
+    if not isinstance(block, dict):
+        raise DataError(f"{src}: apparatus.geometry must be a preset name or a table, got {block!r}")
+    from geometry.exchanger import GeometryError, geometry_from_dict
+
+    for key in ("front_material", "wall_material", "tube_material"):
+        if key in block and block[key] not in WALL_MATERIALS:
+            raise DataError(f"{src}: apparatus.geometry.{key} = {block[key]!r}: wall materials must be one of "
+                            f"{list(WALL_MATERIALS)}")
+    try:
+        geometry_from_dict(block, source=f"{src}: apparatus.geometry")
+    except GeometryError as e:
+        raise DataError(str(e)) from None
+    return _freeze({k: (tuple(_freeze(t) for t in v) if k == "tubes" else v) for k, v in block.items()})
+
+
+def _check_setup(exp: str, quantity: str, setup: dict, where: str, src: str) -> None:
+    _unknown(setup, SETUP_KEYS[exp], f"{where}.setup.", src)
+    for k, v in setup.items():
+        if k.endswith(("_mm", "_deg", "_ml", "_s")) and k not in ("x_mm", "z_mm"):
+            x = _number(v, f"{where}.setup.{k}", src)
+            if x <= 0 and k != "angle_deg":
+                raise DataError(f"{src}: {where}.setup.{k} must be > 0, got {v!r}")
+    for k in ("bar_material", "pot_material", "beaker_material"):
+        if k in setup and setup[k] not in WALL_MATERIALS:
+            raise DataError(f"{src}: {where}.setup.{k} = {setup[k]!r}; allowed: {list(WALL_MATERIALS)}")
+    if exp != "discharge":
+        return
+    if quantity == "velocity":
+        box = "x_mm" in setup or "z_mm" in setup
+        if "area" in setup and box:
+            raise DataError(f"{src}: {where}.setup: give either area or x_mm/z_mm, not both")
+        if "area" in setup:
+            if setup["area"] not in AREAS:
+                raise DataError(f"{src}: {where}.setup.area = {setup['area']!r}; allowed: {list(AREAS)}")
+        elif box:
+            for k in ("x_mm", "z_mm"):
+                v = setup.get(k)
+                if not (isinstance(v, list) and len(v) == 2):
+                    raise DataError(f"{src}: {where}.setup.{k} must be [low, high] in mm, got {v!r}")
+                lo, hi = (_number(x, f"{where}.setup.{k}", src) for x in v)
+                if not hi > lo:
+                    raise DataError(f"{src}: {where}.setup.{k} must be increasing, got {v!r}")
+        else:
+            raise DataError(f"{src}: {where}.setup: a velocity needs an area (a-d) or a box (x_mm, z_mm)")
+        if setup.get("layer") not in LAYERS:
+            raise DataError(f"{src}: {where}.setup.layer must be one of {list(LAYERS)}, got {setup.get('layer')!r}")
+    else:
+        for k in ("area", "x_mm", "z_mm", "layer"):
+            if k in setup:
+                raise DataError(f"{src}: {where}.setup.{k}: only a velocity observable has a measurement area")
+
+
+def _observable(i: int, d, src: str) -> Observable:
+    if not isinstance(d, dict):
+        raise DataError(f"{src}: observable[{i}] must be a table")
+    label = f"observable[{i}] {d.get('name', '?')!r}"
+    _unknown(d, _OBS_KEYS, f"{label}: observable.", src)
+    for k in _OBS_REQUIRED:
+        if k not in d:
+            raise DataError(f"{src}: {label}: missing key observable.{k}")
+    for k in ("name", "quantity", "unit", "experiment"):
+        if not isinstance(d[k], str) or not d[k]:
+            raise DataError(f"{src}: {label}: observable.{k} must be a non-empty string, got {d[k]!r}")
+    q = d["quantity"]
+    if q not in QUANTITIES:
+        raise DataError(f"{src}: {label}: observable.quantity {q!r} unknown; allowed: {sorted(QUANTITIES)}")
+    si, units, exps = QUANTITIES[q]
+    exp = d["experiment"]
+    if exp not in EXPERIMENT_NAMES:
+        raise DataError(f"{src}: {label}: observable.experiment {exp!r} unknown; allowed: {list(EXPERIMENT_NAMES)}")
+    if exp not in exps:
+        raise DataError(f"{src}: {label}: observable.experiment {exp!r} cannot predict a {q}; use one of {list(exps)}")
+    if d["unit"] not in units:
+        raise DataError(f"{src}: {label}: observable.unit {d['unit']!r} not allowed for {q}; allowed: {sorted(units)}")
+    value = _number(d["value"], f"{label}: observable.value", src)
+    unc = _number(d["uncertainty"], f"{label}: observable.uncertainty", src)
+    if not unc > 0:
+        raise DataError(f"{src}: {label}: observable.uncertainty must be > 0 (one standard uncertainty), got {unc}")
+    setup = d.get("setup", {})
+    if not isinstance(setup, dict):
+        raise DataError(f"{src}: {label}: observable.setup must be a table")
+    _check_setup(exp, q, setup, label, src)
+    raw = d.get("raw", {})
+    if not isinstance(raw, dict):
+        raise DataError(f"{src}: {label}: observable.raw must be a table")
+    f = units[d["unit"]]
+    return Observable(name=d["name"], quantity=q, value=value, uncertainty=unc, unit=d["unit"], experiment=exp,
+                      setup=_freeze(setup), value_si=value * f, uncertainty_si=unc * f, si_unit=si,
+                      note=str(d.get("note", "")), raw=_freeze(raw))
+
+
+def measurement_set_from_dict(data: dict, source: str = "<dict>") -> MeasurementSet:
+    """Validate a parsed measurement-set mapping and build a :class:`MeasurementSet`.
+
+    Raises
+    ------
+    DataError
+        Naming the offending key: unknown keys, missing keys (an observable without ``uncertainty``),
+        a unit not allowed for the quantity, an unknown experiment or quantity, bad setup parameters,
+        duplicate observable names, an invalid geometry.
+    """
+    src = source
+    _unknown(data, _TOP_KEYS, "", src)
+    for k in ("set", "apparatus", "particles", "observable"):
+        if k not in data:
+            raise DataError(f"{src}: missing table [{k}]" if k != "observable" else f"{src}: no [[observable]]")
+    s = data["set"]
+    _unknown(s, _SET_KEYS, "set.", src)
+    if not isinstance(s.get("name"), str) or not s["name"]:
+        raise DataError(f"{src}: missing key set.name")
+    kind = s.get("kind", "measured")
+    if kind not in ("measured", "simulation"):
+        raise DataError(f"{src}: set.kind must be 'measured' or 'simulation', got {kind!r}")
+    app = data["apparatus"]
+    _unknown(app, _APPARATUS_KEYS, "apparatus.", src)
+    if "geometry" not in app:
+        raise DataError(f"{src}: missing key apparatus.geometry (a preset name or a geometry table)")
+    geom = _check_geometry(app["geometry"], src)
+    p = data["particles"]
+    _unknown(p, _PARTICLE_KEYS, "particles.", src)
+    if "diameter_mm" not in p:
+        raise DataError(f"{src}: missing key particles.diameter_mm")
+    for k in ("diameter_mm", "density", "youngs_modulus"):
+        if k in p and not _number(p[k], f"particles.{k}", src) > 0:
+            raise DataError(f"{src}: particles.{k} must be > 0, got {p[k]!r}")
+    if "poisson" in p and not -1 < _number(p["poisson"], "particles.poisson", src) < 0.5:
+        raise DataError(f"{src}: particles.poisson must be in (-1, 0.5), got {p['poisson']!r}")
+    obs_list = data["observable"]
+    if not isinstance(obs_list, list) or not obs_list:
+        raise DataError(f"{src}: [[observable]] must be a non-empty array of tables")
+    obs = tuple(_observable(i, d, src) for i, d in enumerate(obs_list))
+    seen = set()
+    for o in obs:
+        if o.name in seen:
+            raise DataError(f"{src}: duplicate observable.name {o.name!r}")
+        seen.add(o.name)
+    return MeasurementSet(name=s["name"], kind=kind, geometry=geom, particles=_freeze(p), observables=obs,
+                          description=str(s.get("description", "")), source=str(s.get("source", "")),
+                          path=source if source != "<dict>" else "")
+
+
+def load_measurements(path_or_name: str | Path) -> MeasurementSet:
+    """Load a measurement set from a TOML path or a name in ``assets/data`` (``"seed_experiment"``)."""
+    p = Path(path_or_name)
+    if not p.suffix and not p.exists():
+        p = DATA_DIR / f"{p.name}.toml"
+    if not p.exists():
+        avail = sorted(q.stem for q in DATA_DIR.glob("*.toml"))
+        raise DataError(f"no measurement set {str(path_or_name)!r}; available in {DATA_DIR}: {avail}")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise DataError(f"{p}: invalid TOML: {e}") from None
+    return measurement_set_from_dict(data, source=str(p))

@@ -1,0 +1,516 @@
+"""Virtual experiments: DEM simulations that predict the observables of a measurement set.
+
+Every experiment has the signature ``run_<name>(model, setup, size="full", seed=0) -> dict[str, float]``:
+
+* ``model``: contact parameters in the shape of :class:`taichi_dem.config.ModelConfig` (missing keys take its
+  defaults)::
+
+      {"stiffness_scale": 1e-4, "rolling_model": "epsd",
+       "particle_particle": {"restitution": 0.5, "friction": 0.268, "rolling_friction": 0.001,
+                             "rolling_damping": 0.3},
+       "particle_steel": {...}, "particle_glass": {...}}
+
+* ``setup``: the apparatus and particles (``MeasurementSet.apparatus()``), the experiment's setup parameters
+  (:data:`sweeps.data.SETUP_KEYS`, units in the key suffix) and optionally ``observables``: the requests of
+  :meth:`sweeps.data.MeasurementSet.runs` (``{"name", "quantity", ...}``). Missing parameters take the seed
+  study's values.
+* ``size``: ``"full"`` (the real apparatus) or ``"small"`` (a reduced version for tests; each function says
+  what it reduces and how that biases the result).
+* returns: observable name -> predicted value in SI (kg/s, m/s downward positive, kg/m3, rad, s). Without
+  ``observables`` in the setup each experiment returns its default names (listed in its docstring).
+
+Stiffness is reduced (``stiffness_scale``, default E x 1e-4) for speed: every predicted quantity here is a
+rigid-body or quasi-static one that must not depend on it. :data:`EXPERIMENTS` maps the names used in
+measurement sets to the functions. Taichi is imported lazily and reset before each new Simulation, so kernels
+of a repeated shape load from Taichi's offline cache.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+G = 9.81
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _model(model: dict | None):
+    from taichi_dem.config import ModelConfig, from_dict
+
+    return from_dict(ModelConfig, dict(model or {}), "model")
+
+
+def _particles(setup: dict):
+    from taichi_dem.config import ParticlesConfig
+
+    p = dict(setup.get("particles", {}))
+    keep = {k: float(p[k]) for k in ("diameter_mm", "density", "youngs_modulus", "poisson") if k in p}
+    return ParticlesConfig(**keep)
+
+
+def _materials_and_interactions(mc, pc):
+    """Particle, steel and glass materials (Young's moduli × stiffness_scale) and their three pairs."""
+    from taichi_dem import Interaction, Material
+    from taichi_dem.config import MaterialsConfig
+
+    s = mc.stiffness_scale
+    mats = MaterialsConfig()
+    materials = [Material("particle", pc.density, pc.youngs_modulus * s, pc.poisson),
+                 Material("steel", mats.steel.density, mats.steel.youngs_modulus * s, mats.steel.poisson),
+                 Material("glass", mats.glass.density, mats.glass.youngs_modulus * s, mats.glass.poisson)]
+    inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping)
+             for other, c in (("particle", mc.particle_particle), ("steel", mc.particle_steel),
+                              ("glass", mc.particle_glass))]
+    return materials, inter
+
+
+def _named(setup: dict, values: dict[str, float], defaults: dict[str, str]) -> dict[str, float]:
+    """Map the computed quantities onto the requested observable names (or the default names)."""
+    reqs = setup.get("observables")
+    if not reqs:
+        return {name: values[q] for name, q in defaults.items()}
+    out = {}
+    for r in reqs:
+        if r["quantity"] not in values:
+            raise ValueError(f"observable {r['name']!r}: this experiment cannot predict a {r['quantity']}; "
+                             f"it predicts {sorted(values)}")
+        out[r["name"]] = values[r["quantity"]]
+    return out
+
+
+def _check_size(size: str) -> None:
+    if size not in ("full", "small"):
+        raise ValueError(f"size must be 'full' or 'small', got {size!r}")
+
+
+def _top_surface(pos, d, r_max):
+    """(r, z_top) of surface cells: particles binned in polar cells of about d x 2d, highest centre per cell."""
+    r = np.hypot(pos[:, 0], pos[:, 1])
+    ang = np.arctan2(pos[:, 1], pos[:, 0])
+    out_r, out_z = [], []
+    for k in range(int(math.ceil(r_max / d))):
+        ring = (r >= k * d) & (r < (k + 1) * d)
+        if not ring.any():
+            continue
+        n_sec = max(1, int(2 * math.pi * (k + 0.5) * d / (2 * d)))
+        sec = np.floor((ang[ring] + math.pi) / (2 * math.pi) * n_sec).astype(int)
+        zr, rr = pos[ring, 2], r[ring]
+        for s in np.unique(sec):
+            j = np.argmax(np.where(sec == s, zr, -np.inf))
+            out_r.append(rr[j])
+            out_z.append(zr[j])
+    return np.array(out_r), np.array(out_z)
+
+
+def _settle(sim, t_min, t_max, ke_per_particle, chunk=0.05):
+    """Run until the mean kinetic energy per particle is below ``ke_per_particle`` [J] (after t_min)."""
+    t0 = sim.time
+    while True:
+        sim.run(duration=chunk)
+        n = max(1, sim.n_active)
+        if sim.time - t0 >= t_min and sim.kinetic_energy() / n < ke_per_particle:
+            return True
+        if sim.time - t0 >= t_max:
+            return False
+
+
+# ---------------------------------------------------------------------------------------------- rolling
+def v_groove_acceleration(theta: float, mu_r: float = 0.0, flange_angle: float = math.pi / 2) -> float:
+    """Rigid-body acceleration [m/s²] of a solid sphere rolling down a V groove (see :func:`run_rolling`)."""
+    beta = 0.5 * (math.pi - flange_angle)  # angle of each contact normal from the vertical
+    return G * (math.sin(theta) - mu_r * math.cos(theta) / math.cos(beta)) / (1 + 0.4 / math.cos(beta) ** 2)
+
+
+def mu_r_from_rolling_time(t: float, length: float, theta: float, flange_angle: float = math.pi / 2) -> float:
+    """Rolling-resistance coefficient μr that makes a sphere roll ``length`` in ``t`` from rest (V groove)."""
+    beta = 0.5 * (math.pi - flange_angle)
+    a = 2 * length / t**2
+    return (math.sin(theta) - a * (1 + 0.4 / math.cos(beta) ** 2) / G) * math.cos(beta) / math.cos(theta)
+
+
+def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+    """Time for one sphere released from rest to roll the length of an inclined angle-iron bar.
+
+    Apparatus: an angle iron is a V of two plane walls (``flange_angle_deg``, 90°, opening upward) along x,
+    of ``bar_material`` (steel). The sphere touches both flanges. The bar's inclination θ (``angle_deg``) is
+    applied by tilting gravity, g = g (sin θ, 0, −cos θ), not the walls. The sphere starts at the static
+    Hertz overlap of each flange (no bounce). ``seed`` is unused (deterministic).
+
+    Theory (rigid body, no slip). With β = (π − flange angle)/2 the contact normals make β with the vertical
+    (45° for a 90° V). Each contact carries F_n = m g cos θ / (2 cos β). Rolling about the horizontal axis
+    through the centre, the contact points lie r_eff = R cos β from the axis, so v = ω R cos β (the sphere
+    rolls on a smaller radius and turns faster than on a flat). Each contact's rolling torque μr R F_n acts
+    along the rolling part of ω (ω minus its component along n), whose horizontal part is cos β of it; the two
+    contacts give M_r = 2 μr R F_n cos β = μr R m g cos θ about the rolling axis. Then
+
+        m a = m g sin θ − F_t,   I a / r_eff = F_t r_eff − M_r,   I = 2/5 m R²
+
+        a = g (sin θ − μr cos θ / cos β) / (1 + I / (m r_eff²)) = g (sin θ − √2 μr cos θ) / 1.8   (β = 45°)
+
+    and the time to roll L from rest is t = √(2 L / a) (:func:`v_groove_acceleration`). Note the √2: in a
+    90° V the rolling resistance is √2 times more effective than on a flat plate (a = 5/7 g (sin θ − μr cos θ)),
+    and 1.8 replaces 1.4.
+
+    Seed rig: L = 1.319 m, θ = 2.7°, t = 11.60 s ⇒ a = 2L/t² = 0.0196 m/s². Without rolling resistance the
+    theory gives a = 0.257 m/s², t = 3.21 s; μr = 0.001 (the paper's value) gives t = 3.26 s. The measured
+    time needs μr = 0.0308 (:func:`mu_r_from_rolling_time`): the paper's μ_R = a / (2 g cos θ) = 0.0010 is the
+    kinematic acceleration divided by 2g, not a rolling-resistance coefficient. Because a ∝ sin θ − √2 μr cos θ
+    is a small difference, ±0.1° on the angle moves the inferred μr by ±0.0012, ±0.3 s on t by ±0.0001.
+
+    Measurement: x(t) of the centre is sampled every ~2 ms and fitted by x0 + v0 t + a t²/2 after the first
+    20 % of the run (an EPSD rolling spring loads at the start). ``size="full"`` rolls the whole bar and
+    interpolates the time at x = L. ``size="small"`` rolls min(L, 0.1 m) and extrapolates with the fitted
+    (constant) acceleration, t = √(2 L / a); exact for a constant acceleration from rest, which the rigid-body
+    theory gives and the test checks. If the sphere does not start rolling (tan θ ≤ √2 μr with EPSD) the time
+    is ``inf``.
+
+    Default names: ``rolling_time`` [s], ``rolling_acceleration`` [m/s²].
+    """
+    _check_size(size)
+    from taichi_dem import Plane, Simulation, runtime
+    from taichi_dem.materials import effective_youngs
+
+    mc, pc = _model(model), _particles(setup)
+    length = float(setup.get("bar_length_mm", 1319.0)) * 1e-3
+    theta = math.radians(float(setup.get("angle_deg", 2.7)))
+    flange = math.radians(float(setup.get("flange_angle_deg", 90.0)))
+    bar = setup.get("bar_material", "steel")
+    beta = 0.5 * (math.pi - flange)
+    r = pc.radius
+    mats, inter = _materials_and_interactions(mc, pc)
+    walls = [Plane((0, 0, 0), (0, math.sin(beta), math.cos(beta)), bar, name="flange_left"),
+             Plane((0, 0, 0), (0, -math.sin(beta), math.cos(beta)), bar, name="flange_right")]
+    runtime.reset()
+    sim = Simulation(mats, inter, walls=walls, gravity=(G * math.sin(theta), 0.0, -G * math.cos(theta)),
+                     capacity=1, precision="f64", rolling_model=mc.rolling_model)
+    m = pc.density * 4 / 3 * math.pi * r**3
+    pm = next(x for x in mats if x.name == "particle")
+    wm = next(x for x in mats if x.name == bar)
+    fn = m * G * math.cos(theta) / (2 * math.cos(beta))
+    delta = (fn / (4 / 3 * effective_youngs(pm, wm) * math.sqrt(r))) ** (2 / 3)
+    sim.add_particles([[0.0, 0.0, (r - delta) / math.cos(beta)]], r, "particle")
+
+    target = length if size == "full" else min(length, 0.1)
+    a_free = v_groove_acceleration(theta, 0.0, flange)
+    t_cap = 30 * math.sqrt(2 * target / a_free) if a_free > 0 else 10.0
+    chunk = 0.002
+    ts, xs = [0.0], [0.0]
+    while xs[-1] < target and ts[-1] < t_cap:
+        sim.run(duration=chunk)
+        ts.append(sim.time)
+        xs.append(float(sim.particles.pos[0][0]))
+        if ts[-1] > 0.5 and xs[-1] - xs[len(xs) // 2] < 1e-6:  # not rolling
+            break
+    t, x = np.array(ts), np.array(xs)
+    if x[-1] < target:
+        values = {"rolling_time": math.inf, "rolling_acceleration": 0.0}
+    else:
+        keep = t > 0.2 * t[-1]
+        a = 2 * np.polyfit(t[keep], x[keep], 2)[0]
+        if size == "full":
+            k = int(np.searchsorted(x, length))
+            t_roll = float(np.interp(length, x[k - 1:k + 1], t[k - 1:k + 1]))
+        else:
+            t_roll = math.sqrt(2 * length / a) if a > 0 else math.inf
+        values = {"rolling_time": t_roll, "rolling_acceleration": float(a)}
+    runtime.reset()
+    return _named(setup, values, {"rolling_time": "rolling_time", "rolling_acceleration": "rolling_acceleration"})
+
+
+# ---------------------------------------------------------------------------------------------- beaker
+def _lattice_in_cylinder(radius_free, z0, z1, spacing, rng, jitter):
+    xs = np.arange(-radius_free, radius_free + 1e-12, spacing)
+    zs = np.arange(z0, z1, spacing)
+    x, y, z = (a.ravel() for a in np.meshgrid(xs, xs, zs, indexing="ij"))
+    pts = np.stack([x, y, z], 1) + jitter * rng.uniform(-1, 1, (len(x), 3))
+    return pts[np.hypot(pts[:, 0], pts[:, 1]) <= radius_free]
+
+
+def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+    """Bulk density of the particles poured into a cylindrical beaker (the seed study's bulk-density test).
+
+    Procedure: a glass (``beaker_material``) cylindrical container (``Cylinder(inside=True)``) on a floor
+    plane is filled with a jittered loose lattice (spacing 1.1 d, lateral and vertical jitter 0.1 d, random
+    downward speed up to 0.3 m/s) tall enough that the settled bed stands above the fill level; the particles
+    fall and settle until the mean kinetic energy is below 1e-9 J per particle (at least 0.3 s). The bed is
+    then struck off like reading the mark: the surface height z_s is the median of the highest centres in
+    polar cells of ~d × 2d, and the packing fraction is counted over the whole cross-section, floor and
+    wall layers included as in the real beaker, up to z_cut = z_s − 1.5 d:
+
+        φ = Σ_{z_i < z_cut} (4/3) π R³ / (π R_b² z_cut),   ρ_bulk = φ ρ_p
+
+    (centre counting: the cut plane passes through particles and is unbiased on average). The particle
+    density of the virtual test is the model's input ρ_p (its solid volume is exact).
+
+    Sizes: ``full`` — a 500 ml low-form beaker, ASSUMED 85 mm in diameter (filled to 500 ml: 88 mm), about
+    9,000 particles. ``small`` — a beaker 10 d wide filled to 10 d (about 1,100 particles poured). The wall
+    layer (the first half diameter at the glass is nearly empty) and the floor layer take a larger share of a
+    narrow beaker, so its packing is lower than the full beaker's by roughly 3 (R/R_b) × (1 − φ_wall/φ)
+    ≈ 0.02–0.03; random loose-to-close packing of monosized spheres is 0.55–0.64.
+
+    Default names: ``packing_fraction`` [1], ``bulk_density`` [kg/m³], ``particle_density`` [kg/m³].
+    """
+    _check_size(size)
+    from taichi_dem import Cylinder, Plane, Simulation, runtime
+
+    mc, pc = _model(model), _particles(setup)
+    rng = np.random.default_rng(seed)
+    d, r = 2 * pc.radius, pc.radius
+    mat = setup.get("beaker_material", "glass")
+    if size == "full":
+        rb = 0.5 * float(setup.get("beaker_diameter_mm", 85.0)) * 1e-3
+        level = float(setup.get("volume_ml", 500.0)) * 1e-6 / (math.pi * rb**2)
+    else:
+        rb, level = 5 * d, 10 * d
+    spacing = 1.1 * d
+    z_fill = (level + 3 * d) * 0.62 / ((math.pi / 6) / 1.1**3)
+    pts = _lattice_in_cylinder(rb - 1.15 * r, 1.1 * r, z_fill, spacing, rng, 0.1 * d)
+    height = z_fill + 4 * d
+    mats, inter = _materials_and_interactions(mc, pc)
+    walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
+             Cylinder((0, 0, 0.5 * height), (0, 0, 1), rb, height, mat, name="beaker", inside=True)]
+    runtime.reset()
+    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=len(pts), precision="f32",
+                     rolling_model=mc.rolling_model, execution="serial" if len(pts) <= 3000 else "auto",
+                     domain=((-rb - d, -rb - d, -d), (rb + d, rb + d, height + 2 * d)))
+    vel = np.zeros_like(pts)
+    vel[:, 2] = -0.3 * rng.uniform(0, 1, len(pts))
+    sim.add_particles(pts, r, "particle", velocity=vel)
+    _settle(sim, 0.3, 3.0, 1e-9)
+    s = sim.state()
+    pos = s["position"][s["active"]]
+    rr, zz = _top_surface(pos, d, rb)
+    z_cut = float(np.median(zz)) - 1.5 * d
+    phi = float(np.sum(pos[:, 2] < z_cut) * (4 / 3) * math.pi * r**3 / (math.pi * rb**2 * z_cut))
+    runtime.reset()
+    values = {"packing_fraction": phi, "bulk_density": phi * pc.density, "particle_density": pc.density}
+    return _named(setup, values, {k: k for k in values})
+
+
+# ---------------------------------------------------------------------------------------------- repose
+def run_repose(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+    """Angle of repose of a pile poured centrally into a confined cylindrical pot.
+
+    The seed study measured 15° "on a pile confined in a cylindrical pot (the spheres would not pile
+    freely)": on a free flat base, monosized spheres with little rolling resistance roll away and no heap
+    forms. Here a cylindrical pot (``Cylinder(inside=True)`` of ``pot_material``, steel, on a floor plane of the
+    same material) confines the base of the pile. Procedure:
+
+    1. a base layer: a jittered lattice of about 2.5 d settled height is dropped over the whole floor;
+    2. pouring: batches of particles (a disc of radius 2.5 d, two lattice layers, 0.5 m/s downward, as the
+       paper's injection) are inserted 3 d above the current top of the centre every 0.04 s, until
+       ``particles_poured`` (default: the base plus a cone of 25° over the pot) are in; batches that would
+       overlap a particle are thinned;
+    3. settling until the mean kinetic energy is below 1e-9 J per particle (at least 0.3 s).
+
+    Measurement: the free surface is the highest centre in polar cells of about d × 2d; a straight line
+    z = z0 − r tan α is fitted (least squares) to the surface cells between r = 3 d (outside the pouring
+    spot) and R_pot − 1.5 d (outside the wall layer). The angle α is returned in radians. Heaps of a few
+    particle layers are rough: the fit's standard error is of the order of a degree.
+
+    Sizes: ``full`` — pot ``pot_diameter_mm`` (not given by the study; default 30 d = 120 mm), about 3,500
+    particles. ``small`` — a pot of 16 d (64 mm), about 900 particles; the wall supports a larger part of a
+    narrow pile, which raises the angle (Zhou et al. 2002: the angle falls as the container widens).
+
+    Default name: ``repose_angle`` [rad].
+    """
+    _check_size(size)
+    from taichi_dem import Cylinder, Plane, Simulation, runtime
+
+    mc, pc = _model(model), _particles(setup)
+    rng = np.random.default_rng(seed)
+    d, r = 2 * pc.radius, pc.radius
+    mat = setup.get("pot_material", "steel")
+    rp = 0.5 * float(setup.get("pot_diameter_mm", 30 * d * 1e3)) * 1e-3 if size == "full" else 8 * d
+    v_p = 4 / 3 * math.pi * r**3
+    base_h = 2.5 * d
+    cone_h = rp * math.tan(math.radians(25.0))
+    n_total = int(setup.get("particles_poured", 0.6 * math.pi * rp**2 * (base_h + cone_h / 3) / v_p))
+    height = base_h + cone_h + 12 * d
+    mats, inter = _materials_and_interactions(mc, pc)
+    walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
+             Cylinder((0, 0, 0.5 * height), (0, 0, 1), rp, height, mat, name="pot", inside=True)]
+    runtime.reset()
+    cap = n_total + 200
+    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=cap, precision="f32",
+                     rolling_model=mc.rolling_model, execution="serial" if cap <= 3000 else "auto",
+                     domain=((-rp - d, -rp - d, -d), (rp + d, rp + d, height + 4 * d)))
+    base = _lattice_in_cylinder(rp - 1.15 * r, 1.1 * r, base_h * 0.6 / 0.39, 1.1 * d, rng, 0.1 * d)
+    base = base[:n_total]
+    sim.add_particles(base, r, "particle")
+    n_in = len(base)
+    batch = _lattice_in_cylinder(2.5 * d, 0.0, 2.2 * d, 1.1 * d, rng, 0.0)
+    while n_in < n_total:
+        sim.run(duration=0.04)
+        s = sim.state()
+        pos = s["position"][s["active"]]
+        centre = np.hypot(pos[:, 0], pos[:, 1]) < 3.5 * d
+        z_top = float(pos[centre, 2].max()) if centre.any() else 0.0
+        cand = batch + np.array([0.0, 0.0, z_top + 3 * d]) + 0.05 * d * rng.uniform(-1, 1, batch.shape)
+        near = pos[pos[:, 2] > z_top]
+        if len(near):
+            dmin = np.min(np.linalg.norm(cand[:, None, :] - near[None, :, :], axis=2), axis=1)
+            cand = cand[dmin > 1.02 * d]
+        cand = cand[: n_total - n_in]
+        if len(cand):
+            sim.add_particles(cand, r, "particle", velocity=np.tile([0.0, 0.0, -0.5], (len(cand), 1)))
+            n_in += len(cand)
+        if cand[:, 2].max(initial=0.0) > height - 2 * d:
+            break  # the pot is full
+    _settle(sim, 0.3, 3.0, 1e-9)
+    s = sim.state()
+    pos = s["position"][s["active"]]
+    rr, zz = _top_surface(pos, d, rp)
+    sel = (rr >= 3 * d) & (rr <= rp - 1.5 * d)
+    slope = np.polyfit(rr[sel], zz[sel], 1)[0]
+    runtime.reset()
+    values = {"repose_angle": float(math.atan(max(-slope, 0.0)))}
+    return _named(setup, values, {"repose_angle": "repose_angle"})
+
+
+# ---------------------------------------------------------------------------------------------- discharge
+def _geometry_arg(geom, out: Path) -> str:
+    """A preset name as it is; a geometry block written to ``out/geometry.toml`` (mm keys)."""
+    if isinstance(geom, str):
+        return geom
+    lines, tubes = [], []
+    for k, v in geom.items():
+        if k == "tubes":
+            tubes = list(v)
+        else:
+            lines.append(f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"')
+    for t in tubes:
+        lines += ["", "[[tubes]]"] + [f"{k} = {float(x)!r}" for k, x in dict(t).items()]
+    p = out / "geometry.toml"
+    p.write_text("\n".join(lines) + "\n")
+    return str(p)
+
+
+def _box_run_class():
+    from taichi_dem.exchanger import ExchangerRun
+    from taichi_dem.sensors import area_velocities
+
+    class BoxRun(ExchangerRun):
+        """An exchanger run that also records downward velocities in explicit x–z boxes."""
+
+        def __init__(self, cfg, out_dir, boxes):
+            super().__init__(cfg, out_dir)
+            self.boxes = boxes
+            self.box_rows: list[dict] = []
+
+        def _sample(self):
+            prev = self._prev
+            super()._sample()
+            if prev is None:
+                return
+            t, pos, gen, act = self._prev
+            t0, pos0, gen0, act0 = prev
+            both = act & act0 & (gen == gen0)
+            v = (pos - pos0) / (t - t0)
+            rad = self.sim.particles.radius.to_numpy()
+            av = area_velocities(pos[both], v[both], rad[both], self.boxes, self.g.depth)
+            row = {"t_s": t, "phase": self.st.phase}
+            for name, (vw, _, vb, _) in av.items():
+                row[f"{name}_wall"], row[f"{name}_bulk"] = vw, vb
+            self.box_rows.append(row)
+
+    return BoxRun
+
+
+def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+    """Steady discharge of the exchanger: mass flow, area velocities and retained particle count.
+
+    A thin wrapper around :func:`taichi_dem.exchanger.run_exchanger`: builds a RunConfig from ``model`` (the
+    ``[model]`` section), ``setup["particles"]``, the apparatus ``setup["geometry"]`` (a preset name, or a
+    geometry block written to ``geometry.toml`` in the run folder), ``outlet_width_mm`` and ``discharge_s``,
+    fills (lattice), opens the slot with recycling and reads the summary's steady-state means (MSER-5 window,
+    batch means): mass flow [kg/s], area velocities a–d in the wall or bulk layer [m/s, downward positive],
+    particles retained. Velocity observables with an explicit box (``x_mm``, ``z_mm``) are measured the same
+    way (displacement velocities over the sensor interval, same window) by a subclass that samples the boxes.
+    A jammed outlet gives mass flow 0 and NaN velocities; ``discharge_jammed`` is 1.
+
+    Sizes: ``full`` — the apparatus, 0.6 s settling, ``discharge_s`` (default 5 s) of discharge; on 2 CPU
+    cores the seed rig takes hours. ``small`` — the ``mini`` preset (80 × 16 × 140 mm, 12 mm slot; NOT a scale
+    model: its outlet is widened against clogging) whatever the apparatus, 0.3 s settling, 1.0 s discharge;
+    for smoke tests only. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
+
+    Default names: ``mass_flow``, ``particles``, ``discharge_jammed``, ``v_{a..d}_{wall,bulk}``.
+    """
+    _check_size(size)
+    from taichi_dem import runtime
+    from taichi_dem.config import RunConfig, from_dict
+    from taichi_dem.exchanger import run_exchanger
+    from taichi_dem.sensors import AreaBox, batch_mean
+
+    mc, pc = _model(model), _particles(setup)
+    reqs = setup.get("observables") or []
+    boxes = [AreaBox(f"box{k}", q["x_mm"][0] * 1e-3, q["x_mm"][1] * 1e-3, q["z_mm"][0] * 1e-3, q["z_mm"][1] * 1e-3)
+             for k, q in enumerate(reqs) if "x_mm" in q]
+    tmp = None
+    if setup.get("out_dir"):
+        out = Path(setup["out_dir"])
+        out.mkdir(parents=True, exist_ok=True)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="tdem_discharge_")
+        out = Path(tmp.name)
+    try:
+        geom = "mini" if size == "small" else _geometry_arg(setup.get("geometry", "seed"), out)
+        run = {"geometry": geom, "seed": int(seed) + 1, "fill": "lattice",
+               "settle_s": 0.3 if size == "small" else 0.6,
+               "discharge_s": 1.0 if size == "small" else float(setup.get("discharge_s", 5.0))}
+        if size == "full" and "outlet_width_mm" in setup:
+            run["outlet_width_mm"] = float(setup["outlet_width_mm"])
+        cfg = from_dict(RunConfig, {"run": run, "output": {"frame_interval_s": 0.0}})
+        cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=cfg.materials, output=cfg.output)
+        runtime.reset()
+        if boxes:
+            runner = _box_run_class()(cfg, out, boxes)
+            summary = runner.execute()
+        else:
+            runner, summary = None, run_exchanger(cfg, out)
+        runtime.reset()
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    st = summary.get("steady", {})
+    ok = summary["status"] == "ok" and st.get("detected", False)
+    values = {"mass_flow": 1e-3 * st["mass_flow_gps"]["mean"] if ok else 0.0,
+              "particle_count": st["particles"]["mean"] if ok else float((summary.get("end") or {}).get(
+                  "particles", math.nan)),
+              "discharge_jammed": 0.0 if summary["status"] == "ok" else 1.0,
+              "packing_fraction": float((summary.get("end") or {}).get("packing_fraction", math.nan))}
+    areas = st.get("area_velocity_mm_s", {}) if ok else {}
+
+    def area_v(a, layer):
+        return 1e-3 * areas.get(a, {}).get(layer, {}).get("mean", math.nan)
+
+    if not reqs:
+        out_d = {"mass_flow": values["mass_flow"], "particles": values["particle_count"],
+                 "discharge_jammed": values["discharge_jammed"]}
+        for a in "abcd":
+            for layer in ("wall", "bulk"):
+                out_d[f"v_{a}_{layer}"] = area_v(a, layer)
+        return out_d
+    res, k_box = {}, 0
+    for q in reqs:
+        if q["quantity"] == "velocity":
+            if "x_mm" in q:
+                col = f"box{k_box}_{q['layer']}"
+                k_box += 1
+                rows = [rw[col] for rw in (runner.box_rows if runner else [])
+                        if rw["phase"] == "discharge" and ok and rw["t_s"] >= st["start_s"] - 1e-9]
+                res[q["name"]] = 1e-3 * batch_mean(rows)[0] if rows else math.nan
+            else:
+                res[q["name"]] = area_v(q["area"], q["layer"])
+        elif q["quantity"] in values:
+            res[q["name"]] = values[q["quantity"]]
+        else:
+            raise ValueError(f"observable {q['name']!r}: discharge cannot predict a {q['quantity']}")
+    return res
+
+
+#: experiment name (as in measurement sets) -> function
+EXPERIMENTS = {"rolling": run_rolling, "repose": run_repose, "beaker": run_beaker, "discharge": run_discharge}
