@@ -179,6 +179,50 @@ def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="
     _sweep(tube_cases(base, names), out, quiet)
 
 
+@app.command()
+def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, mini (smoke) or all")] = "20k",
+          steps: Annotated[int, typer.Option("--steps", help="Timed steps per case.")] = 400,
+          threads: Annotated[int | None, typer.Option("--threads", help="CPU threads (default: all).")] = None,
+          sizes: Annotated[str, typer.Option("--sizes", help="Particle counts of the scaling series.")] =
+          "10000,20000,50000,100000,200000",
+          precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
+          json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
+          arch: ArchOpt = None):
+    """Benchmark standard cases (fixed seeds); times only simulation steps."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from taichi_dem import bench as B
+
+    names = ["full", "20k", "scaling"] if case == "all" else [case]
+    for n in names:
+        if n not in B.CASES and n != "scaling":
+            _fail(f"--case must be one of {sorted(B.CASES) + ['scaling', 'all']}, got {n!r}")
+    results = []
+    for n in names:
+        if n == "scaling":
+            results += B.bench_scaling([int(v) for v in _floats(sizes, "--sizes")], steps=max(20, steps // 4),
+                                       arch=arch or "cpu", threads=threads, precision=precision)
+        else:
+            results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision))
+    t = Table(title="tdem bench")
+    for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
+                "threads", "mass flow g/s"):
+        t.add_column(col, justify="right")
+    for r in results:
+        q = f"{r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f}" if "mass_flow_gps" in r else "-"
+        t.add_row(r["case"], f"{r['particles']:,}", str(r["steps"]), f"{r['ms_per_step']:.2f}",
+                  f"{r['particle_steps_per_s']:.3g}", f"{r['contacts_per_step']:,}", str(r["bytes_per_particle"]),
+                  f"{r['compile_warmup_s']:.1f}", str(r["threads"]), q)
+    Console().print(t)
+    for r in results:
+        typer.echo(f"{r['case']} ({r['particles']:,}): kernel ms " +
+                   ", ".join(f"{k}={v:.3f}" for k, v in r["kernel_ms"].items()))
+    if json_out is not None:
+        B.write_json(results if len(results) > 1 else results[0], json_out)
+        typer.echo(f"wrote {json_out}")
+
+
 @geometry_app.command("info")
 def geometry_info(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed"):
     """Dimensions, free volume (analytic and mesh) and velocity areas of a geometry."""

@@ -14,10 +14,10 @@ from taichi_dem.errors import ConfigError
 ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gpu": "gpu"}
 PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
 
-_current: tuple[str, str] | None = None
+_current: tuple | None = None
 
 
-def ensure(arch: str = "cpu", precision: str = "f32") -> None:
+def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None) -> None:
     """Initialise Taichi for ``arch`` and ``precision`` unless it already is.
 
     Parameters
@@ -27,28 +27,32 @@ def ensure(arch: str = "cpu", precision: str = "f32") -> None:
         makes Taichi fall back to the CPU (Taichi prints a warning).
     precision : {"f32", "f64"}
         Default floating-point type of all fields and kernel arithmetic.
+    threads : int or None
+        CPU threads (None: Taichi's default, all cores). Re-initialises when it changes.
     """
     global _current
     if arch not in ARCHS:
         raise ConfigError(f"arch must be one of {sorted(ARCHS)}, got {arch!r}")
     if precision not in PRECISIONS:
         raise ConfigError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
-    if _current == (arch, precision):
+    if _current is not None and _current[:2] == (arch, precision) and (threads is None or _current[2] == threads):
         return
     if _current is not None:
         ti.reset()
+    kw = {} if threads is None else {"cpu_max_num_threads": int(threads)}
     ti.init(
         arch=getattr(ti, ARCHS[arch]),
         default_fp=PRECISIONS[precision],
         default_ip=ti.i32,
         offline_cache=True,
         log_level=ti.WARN,
+        **kw,
     )
-    _current = (arch, precision)
+    _current = (arch, precision, threads)
 
 
-def current() -> tuple[str, str] | None:
-    """The (arch, precision) Taichi is initialised with, or None."""
+def current() -> tuple | None:
+    """The (arch, precision, threads) Taichi is initialised with, or None."""
     return _current
 
 

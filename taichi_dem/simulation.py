@@ -86,6 +86,8 @@ class Simulation:
         "serial" runs many steps per single-threaded kernel launch (fastest for small systems,
         where launching threads costs more than the work); "parallel" one multi-threaded launch
         per step. "auto": serial up to 1,000 particles of capacity.
+    threads : int or None
+        CPU threads (None: all cores).
     """
 
     def __init__(
@@ -106,8 +108,9 @@ class Simulation:
         max_wall_contacts: int = 6,
         check_interval: int = 100,
         execution: str = "auto",
+        threads: int | None = None,
     ):
-        runtime.ensure(arch, precision)
+        runtime.ensure(arch, precision, threads)
         self.arch, self.precision = arch, precision
         self.fp = runtime.PRECISIONS[precision]
         self.table = PairTable(list(materials), list(interactions))
@@ -156,6 +159,7 @@ class Simulation:
         self.ws_ft, self.ws_mr = vec3.field(shape=shape), vec3.field(shape=shape)
         self.ws_id.fill(-1)
         self.ws_mask = ti.field(ti.i32, shape=self.capacity)
+        self.wall_cand = ti.field(ti.i32, shape=self.capacity)  # bitmask of walls near each particle
         if self.walls.count > 31:
             raise ConfigError(f"at most 31 walls are supported, got {self.walls.count}")
 
@@ -311,6 +315,36 @@ class Simulation:
         return f, t
 
     @ti.func
+    def _walls_i(self, i, pi, ri, dt):
+        """Force and torque on particle i from the walls near it."""
+        wl = self.walls
+        f = ti.Vector([0.0, 0.0, 0.0])
+        t = ti.Vector([0.0, 0.0, 0.0])
+        # only walls found near the particle at the last neighbour build (or still holding history)
+        near = self.wall_cand[i] | self.ws_mask[i]
+        for k in range(wl.n_planes):  # wall ids: planes, cylinders, slots
+            if (near >> k) & 1:
+                d, nv = wl.plane_gap(k, pi, ri)
+                df, dm = self._wall_contact(i, k, d, nv, dt)
+                f += df
+                t += dm
+        for k in range(wl.n_cyl):
+            wid = wl.n_planes + k
+            if (near >> wid) & 1:
+                d, nv = wl.cylinder_gap(k, pi, ri)
+                df, dm = self._wall_contact(i, wid, d, nv, dt)
+                f += df
+                t += dm
+        for k in range(wl.n_slots):
+            wid = wl.n_planes + wl.n_cyl + k
+            if (near >> wid) & 1:
+                d, nv = wl.slot_gap(k, pi, ri)
+                df, dm = self._wall_contact(i, wid, d, nv, dt)
+                f += df
+                t += dm
+        return f, t
+
+    @ti.func
     def _forces_i(self, i, L, dt):
         """F = m g + walls + neighbours and T for particle i (writes only i and i's histories)."""
         st = self.particles
@@ -319,21 +353,9 @@ class Simulation:
         t = ti.Vector([0.0, 0.0, 0.0])
         pi = st.pos[i]
         ri = st.radius[i]
-        for k in range(wl.n_planes):  # wall ids: planes, cylinders, slots
-            d, nv = wl.plane_gap(k, pi, ri)
-            df, dm = self._wall_contact(i, k, d, nv, dt)
-            f += df
-            t += dm
-        for k in range(wl.n_cyl):
-            d, nv = wl.cylinder_gap(k, pi, ri)
-            df, dm = self._wall_contact(i, wl.n_planes + k, d, nv, dt)
-            f += df
-            t += dm
-        for k in range(wl.n_slots):
-            d, nv = wl.slot_gap(k, pi, ri)
-            df, dm = self._wall_contact(i, wl.n_planes + wl.n_cyl + k, d, nv, dt)
-            f += df
-            t += dm
+        df, dm = self._walls_i(i, pi, ri, dt)
+        f += df
+        t += dm
         mi = st.mass[i]
         for a in range(L.count[i]):
             j = L.j[i, a]
@@ -454,6 +476,57 @@ class Simulation:
 
 
     @ti.kernel
+    def _profile_part(self, n: ti.i32, L: ti.template(), dt: float, part: ti.template()):
+        # Benchmark only: one phase of a step on its own, to time it (see taichi_dem.bench).
+        st = self.particles
+        for i in range(n):
+            if st.active[i] == 1:
+                if ti.static(part == "walls"):
+                    f, t = self._walls_i(i, st.pos[i], st.radius[i], 0.0)
+                    st.force[i] = f
+                    st.torque[i] = t
+
+    @ti.kernel
+    def _wall_candidates_k(self, n: ti.i32, reach: float):
+        # Walls within `reach` (the skin) of a particle at build time: between builds no particle
+        # moves more than skin/2 and every gap is 1-Lipschitz in position, so no contact is missed.
+        st = self.particles
+        wl = self.walls
+        for i in range(n):
+            mask = 0
+            if st.active[i] == 1:
+                for k in range(wl.n_planes):
+                    d, nv = wl.plane_gap(k, st.pos[i], st.radius[i])
+                    if d > -reach:
+                        mask |= 1 << k
+                for k in range(wl.n_cyl):
+                    d, nv = wl.cylinder_gap(k, st.pos[i], st.radius[i])
+                    if d > -reach:
+                        mask |= 1 << (wl.n_planes + k)
+                for k in range(wl.n_slots):
+                    d, nv = wl.slot_gap(k, st.pos[i], st.radius[i])
+                    if d > -reach:
+                        mask |= 1 << (wl.n_planes + wl.n_cyl + k)
+            self.wall_cand[i] = mask
+
+    @ti.kernel
+    def _contact_count(self, n: ti.i32, L: ti.template()) -> ti.i32:
+        st = self.particles
+        c = 0
+        for i in range(n):
+            if st.active[i] == 1:
+                for a in range(L.count[i]):
+                    j = L.j[i, a]
+                    if st.active[j] == 1 and (st.pos[j] - st.pos[i]).norm() < st.radius[i] + st.radius[j]:
+                        c += 1
+        return c // 2
+
+    def contact_count(self) -> int:
+        """Number of touching particle pairs now."""
+        self._setup()
+        return int(self._contact_count(self.particles.high, self.grid.cur))
+
+    @ti.kernel
     def _check_k(self, n: ti.i32, use_domain: ti.i32, lo: ti.types.vector(3, ti.f64),
                  hi: ti.types.vector(3, ti.f64)):
         st = self.particles
@@ -494,6 +567,7 @@ class Simulation:
     def _build(self) -> None:
         t0 = _time.perf_counter()
         self.grid.build(self._r_max)
+        self._wall_candidates_k(self.particles.high, self.grid.skin + 1e-9)
         self._need_build = False
         self.timings["build"] += _time.perf_counter() - t0
 
@@ -665,7 +739,7 @@ class Simulation:
             c.j.from_numpy(d["nb_j"])
             c.ft.from_numpy(d["nb_ft"])
             c.mr.from_numpy(d["nb_mr"])
-            self._need_build = False
+            self._need_build = True  # rebuild (history is carried) to refresh the wall candidates
             self._forces_valid = True
         return {k[2:]: d[k] for k in d.files if k.startswith("x_")}
 
@@ -679,6 +753,7 @@ class Simulation:
     def set_gate(self, name: str = "outlet", open: bool = True) -> None:
         """Open or close the gate of the slot called ``name``."""
         self.walls.set_open(name, open)
+        self._need_build = True  # a closing gate brings new wall contacts: refresh wall candidates
 
     def state(self) -> dict[str, np.ndarray]:
         """Numpy copies of the particle arrays over all slots (see ``active``)."""

@@ -1,0 +1,180 @@
+"""``tdem bench``: standard timing cases with fixed seeds.
+
+Cases
+-----
+``full``     the full-scale seed exchanger (~90,000 particles) in steady discharge with recycling
+``20k``      the same rig as a 17.6 mm slice (preset ``bench20k``, ~20,000 particles)
+``scaling``  a settled simple-cubic bed in a box, N = 10k … 200k (cost per particle vs N)
+
+Only simulation steps are timed (``Simulation.run``); filling, recycling insertions and the
+set-up before the timed window are not. Per-phase times come from separate timed passes of each
+phase's kernel over the same state: neighbour build (amortised per step), walls, contacts
+(forces minus walls), integration (whole step minus forces), sensors (one sample, per step at
+the default sensor interval). Compile/warm-up is the wall time of the first step of a fresh
+Simulation, reported apart.
+"""
+
+import json
+import math
+import os
+import platform
+import time
+
+import numpy as np
+
+BENCH_SEED = 12345
+#: exchanger cases → geometry preset ("mini" is a seconds-long smoke case for tests)
+CASES = {"full": "seed", "20k": "bench20k", "mini": "mini"}
+
+
+def _timed(fn, reps):
+    import taichi as ti
+
+    fn()
+    ti.sync()
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    ti.sync()
+    return (time.perf_counter() - t0) / reps
+
+
+def _phase_times(sim, reps=20) -> dict:
+    n, L, dt = sim.particles.high, sim.grid.cur, sim.dt
+    step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0), reps) if not sim.serial else float("nan")
+    forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1), reps) if not sim.serial else float("nan")
+    walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
+    build = _timed(lambda: sim.grid.build(sim._r_max), max(3, reps // 4))
+    return {"step_ms": 1e3 * step, "forces_ms": 1e3 * forces, "walls_ms": 1e3 * walls,
+            "contacts_ms": 1e3 * (forces - walls), "integrate_ms": 1e3 * (step - forces), "build_ms": 1e3 * build}
+
+
+def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | None = None,
+                    precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15) -> dict:
+    """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling."""
+    from taichi_dem import runtime
+    from taichi_dem.config import load_config
+    from taichi_dem.exchanger import ExchangerRun
+
+    preset = CASES[case]
+    runtime.reset()
+    runtime.ensure(arch, precision, threads)
+    cfg = load_config(overrides={"run": {"geometry": preset, "seed": BENCH_SEED, "arch": arch, "precision": precision,
+                                         "settle_s": settle_s, "discharge_s": 0.0},
+                                 "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.05}})
+    import tempfile
+
+    out = tempfile.mkdtemp(prefix=f"tdem-bench-{case}-")
+    t0 = time.perf_counter()
+    r = ExchangerRun(cfg, out)
+    r._t_start = time.perf_counter()
+    sim = r.sim
+    r._add(r.lattice_points(r.g.height + r.headroom - 2 * r.r_max))
+    sim.run(steps=1)
+    compile_s = time.perf_counter() - t0
+    r._advance_phase(settle_s, "fill")
+    r._strike_off()
+    sim.set_gate("outlet", True)
+    r.st.t_open = sim.time
+    r.st.last_discharge_t = sim.time
+    r._advance_phase(flow_s, "discharge")
+    # timed window: steps in chunks of the recycle interval; recycling itself is not timed
+    chunk = max(1, int(round(cfg.run.recycle_interval_s / sim.dt)))
+    m0, t_sim0 = r.st.discharged_mass, sim.time
+    builds0 = sim.grid.builds
+    timed = 0.0
+    done = 0
+    counts = []
+    chunk_mass = []
+    while done < steps:
+        k = min(chunk, steps - done)
+        n_before = sim.particles.count()
+        m_before = r.st.discharged_mass
+        t1 = time.perf_counter()
+        sim.run(steps=k)
+        timed += time.perf_counter() - t1
+        done += k
+        counts.append(n_before)
+        r._collect_discharge()
+        chunk_mass.append((r.st.discharged_mass - m_before, k * sim.dt))
+        r._recycle()
+    t_window = sim.time - t_sim0
+    q = 1e3 * (r.st.discharged_mass - m0) / t_window
+    rates = np.array([1e3 * m / t for m, t in chunk_mass])
+    nb = min(10, len(rates))
+    q_err = float(np.std([b.mean() for b in np.array_split(rates, nb)], ddof=1) / math.sqrt(nb)) if nb > 1 else math.nan
+    n_mean = float(np.mean(counts))
+    t_sample = _timed(r._sample, 3)
+    phases = _phase_times(sim)
+    phases["sensors_ms_per_step"] = 1e3 * t_sample / max(1, round(cfg.output.sensor_interval_s / sim.dt))
+    phases["build_per_step_ms"] = phases["build_ms"] * (sim.grid.builds - builds0) / max(1, steps)
+    return _result(case, sim, n_mean, steps, timed, compile_s, threads, phases,
+                   mass_flow_gps=q, mass_flow_err_gps=q_err, window_s=t_window,
+                   rebuilds=sim.grid.builds - builds0, geometry=preset)
+
+
+def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int = 100, arch: str = "cpu",
+                  threads: int | None = None, precision: str = "f32") -> list[dict]:
+    """A simple-cubic bed (touching neighbours, 6 contacts each) in a box, for each N."""
+    from taichi_dem import Interaction, Material, Plane, Simulation, runtime
+
+    out = []
+    d = 0.004
+    for n in sizes:
+        runtime.reset()
+        side = int(math.ceil((n / 2) ** (1 / 3)))
+        nx, ny = 2 * side, side
+        nz = int(math.ceil(n / (nx * ny)))
+        g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)[:n]
+        pos = (g + 0.5) * d * 0.999
+        bead = Material("bead", 3628.14, 112e9 * 1e-4, 0.28)
+        steel = Material("steel", 7800.0, 200e9 * 1e-4, 0.30)
+        w = [Plane((0, 0, 0), (0, 0, 1), "steel"), Plane((0, 0, 0), (1, 0, 0), "steel"),
+             Plane((nx * d, 0, 0), (-1, 0, 0), "steel"), Plane((0, 0, 0), (0, 1, 0), "steel"),
+             Plane((0, ny * d, 0), (0, -1, 0), "steel")]
+        t0 = time.perf_counter()
+        sim = Simulation([bead, steel], [Interaction("bead", "bead", 0.5, 0.268, 0.001),
+                                         Interaction("bead", "steel", 0.5, 0.268, 0.001)],
+                         walls=w, capacity=n, arch=arch, precision=precision, threads=threads, execution="parallel")
+        sim.add_particles(pos, 0.5 * d, "bead")
+        sim.run(steps=1)
+        compile_s = time.perf_counter() - t0
+        sim.run(steps=10)
+        t1 = time.perf_counter()
+        sim.run(steps=steps)
+        timed = time.perf_counter() - t1
+        out.append(_result("scaling", sim, n, steps, timed, compile_s, threads, _phase_times(sim, reps=5)))
+    return out
+
+
+def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra) -> dict:
+    from taichi_dem import runtime
+
+    import taichi as ti  # noqa: F401  (sync done by callers)
+
+    res = {
+        "case": case,
+        "particles": int(round(n_mean)),
+        "steps": int(steps),
+        "seconds": timed,
+        "ms_per_step": 1e3 * timed / steps,
+        "particle_steps_per_s": n_mean * steps / timed,
+        "contacts_per_step": sim.contact_count(),
+        "bytes_per_particle": sim.memory_bytes_per_particle(),
+        "neighbor_slots": sim.grid.cur.k,
+        "compile_warmup_s": compile_s,
+        "arch": runtime.actual_arch(),
+        "precision": sim.precision,
+        "threads": threads if threads is not None else os.cpu_count(),
+        "dt_s": sim.dt,
+        "kernel_ms": {k: round(v, 4) for k, v in phases.items()},
+        "host": platform.node(),
+        "cpu": platform.processor() or platform.machine(),
+    }
+    res.update(extra)
+    return res
+
+
+def write_json(results, path) -> None:
+    with open(path, "w") as fh:
+        json.dump(results, fh, indent=2)

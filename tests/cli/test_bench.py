@@ -1,0 +1,30 @@
+"""`tdem bench` writes the documented JSON schema (tiny smoke case; timings are not asserted)."""
+
+import json
+
+from typer.testing import CliRunner
+
+from taichi_dem.cli import app
+
+KEYS = {"case", "particles", "steps", "particle_steps_per_s", "ms_per_step", "bytes_per_particle", "arch",
+        "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps"}
+PHASES = {"step_ms", "forces_ms", "walls_ms", "contacts_ms", "integrate_ms", "build_ms", "sensors_ms_per_step"}
+
+
+def test_bench_json_schema(tmp_path):
+    out = tmp_path / "bench.json"
+    res = CliRunner().invoke(app, ["bench", "--case", "mini", "--steps", "60", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    r = json.loads(out.read_text())
+    assert KEYS <= set(r)
+    assert PHASES <= set(r["kernel_ms"])
+    assert r["case"] == "mini" and r["steps"] == 60 and r["particles"] > 1000
+    assert r["particle_steps_per_s"] > 0 and r["contacts_per_step"] > r["particles"]  # a packed bed
+    assert r["particle_steps_per_s"] == r["particles"] * r["steps"] / r["seconds"] or abs(
+        r["particle_steps_per_s"] * r["seconds"] / (r["particles"] * r["steps"]) - 1) < 0.01
+    assert "tdem bench" in res.output
+
+
+def test_bench_refuses_unknown_case():
+    res = CliRunner().invoke(app, ["bench", "--case", "huge"])
+    assert res.exit_code == 2 and "--case must be one of" in res.output
