@@ -150,8 +150,6 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
 def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra) -> dict:
     from taichi_dem import runtime
 
-    import taichi as ti  # noqa: F401  (sync done by callers)
-
     res = {
         "case": case,
         "particles": int(round(n_mean)),

@@ -348,7 +348,6 @@ class Simulation:
     def _forces_i(self, i, L, dt):
         """F = m g + walls + neighbours and T for particle i (writes only i and i's histories)."""
         st = self.particles
-        wl = self.walls
         f = st.mass[i] * self.gravity[None]
         t = ti.Vector([0.0, 0.0, 0.0])
         pi = st.pos[i]
