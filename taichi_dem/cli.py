@@ -64,12 +64,12 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(f"outputs in {out}")
 
 
-def _run_one(cfg, out: Path, quiet: bool) -> dict:
+def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
     from taichi_dem.errors import ConfigError, SimulationError
     from taichi_dem.exchanger import run_exchanger  # noqa: I001
 
     try:
-        s = run_exchanger(cfg, out, progress=not quiet)
+        s = run_exchanger(cfg, out, progress=not quiet, resume=resume)
     except (ConfigError, ValueError, FileNotFoundError) as e:  # GeometryError is a ValueError
         _fail(str(e))
     except SimulationError as e:
@@ -95,10 +95,21 @@ def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duratio
 def run(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annotated[float | None, typer.Option(
         "--outlet-width", help="Outlet width [mm] (overrides the preset).")] = None,
         duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
-        seed: SeedOpt = None, quiet: QuietOpt = False):
+        seed: SeedOpt = None, quiet: QuietOpt = False,
+        resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder from its "
+                                                    "checkpoint (--duration may extend it).")] = None):
     """Run one exchanger discharge from a config file and/or options."""
     from taichi_dem.errors import ConfigError
 
+    if resume is not None:
+        if not (resume / "config.toml").exists():
+            _fail(f"--resume: no config.toml in {resume}")
+        try:
+            cfg = _config(resume / "config.toml", duration=duration)
+        except ConfigError as e:
+            _fail(str(e))
+        _run_one(cfg, resume, quiet, resume=True)
+        return
     out = out or _default_out("run")
     try:
         cfg = _config(config, geometry, arch, seed, duration, settle, {"outlet_width_mm": outlet_width})

@@ -171,15 +171,16 @@ class ExchangerRun:
         ok = self.space.clearance(x, z, rm * 1.01) & (y >= rm) & (y <= self.g.depth - rm)
         return np.stack([x[ok], y[ok], z[ok]], 1)
 
-    def fill(self):
-        """Fill with the outlet closed (lattice + settle, or pour as the paper does)."""
+    def fill(self, resumed: bool = False):
+        """Fill with the outlet closed (lattice + settle, or pour as the paper does) until
+        t = settle_s (a resumed run continues where its checkpoint stopped)."""
+        t_end = self.cfg.run.settle_s
         if self.cfg.run.fill == "lattice":
-            pts = self.lattice_points(self.g.height + self.headroom - 2 * self.r_max)
-            self._add(pts)
-            self._advance_phase(self.cfg.run.settle_s, "fill")
+            if not resumed:
+                self._add(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
+            self._advance_phase(max(0.0, t_end - self.sim.time), "fill")
         else:
-            t_end = self.sim.time + self.cfg.run.settle_s
-            while self.sim.time < t_end - 1e-12:
+            while self.sim.time < t_end - 1e-12 and self.status == "running":
                 self._insert_top(10**9, velocity=-0.5)
                 self._advance_phase(min(0.02, t_end - self.sim.time), "fill")
         self._strike_off()
@@ -290,6 +291,8 @@ class ExchangerRun:
             cands.append(self._next_multiple(t, o.frame_interval_s))
         if o.vtk_interval_s > 0:
             cands.append(self._next_multiple(t, o.vtk_interval_s))
+        if o.checkpoint_interval_s > 0:
+            cands.append(self._next_multiple(t, o.checkpoint_interval_s))
         if self.st.phase == "discharge":
             cands.append(self._next_multiple(t, self.cfg.run.recycle_interval_s))
         return min(cands)
@@ -318,6 +321,8 @@ class ExchangerRun:
             self._frame()
         if self._due(t, o.vtk_interval_s, dt):
             self._vtk()
+        if self._due(t, o.checkpoint_interval_s, dt):
+            self.checkpoint()
         self.timings["output_s"] += _time.perf_counter() - t0
 
     def _collect_discharge(self):
@@ -431,10 +436,17 @@ class ExchangerRun:
             point_data={"velocity": s["velocity"][a], "radius": s["radius"][a], "tag": s["tag"][a].astype(np.int32)})
 
     # ------------------------------------------------------------------ main
-    def execute(self) -> dict:
-        """Fill, open the outlet, discharge with recycling; always writes summary.json."""
+    def execute(self, resume: bool = False) -> dict:
+        """Fill, open the outlet, discharge with recycling; always writes summary.json.
+
+        ``resume=True`` continues from ``checkpoint.npz`` in the run folder (written at the end
+        of every run and every ``output.checkpoint_interval_s``); the CSV is appended to.
+        """
         self._t_start = _time.perf_counter()
-        (self.out / "config.toml").write_text(to_toml(self.cfg))
+        if resume:
+            self._restore()
+        else:
+            (self.out / "config.toml").write_text(to_toml(self.cfg))
         bar = None
         if self.progress:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -446,12 +458,15 @@ class ExchangerRun:
             self._bar = bar
             self._task = bar.add_task(self.g.name, total=self.cfg.run.settle_s + self.cfg.run.discharge_s, info="")
         try:
-            self.fill()
-            self.fill_state = self._bed_state()
-            self.sim.set_gate("outlet", True)
-            self.st.t_open = self.sim.time
-            self.st.last_discharge_t = self.sim.time
-            self._advance_phase(self.cfg.run.discharge_s, "discharge")
+            if self.st.phase == "fill":
+                self.fill(resumed=resume)
+                self.fill_state = self._bed_state()
+                self.sim.set_gate("outlet", True)
+                self.st.t_open = self.sim.time
+                self.st.last_discharge_t = self.sim.time
+                self.st.phase = "discharge"
+            if self.status == "running":
+                self._advance_phase(max(0.0, self.st.t_open + self.cfg.run.discharge_s - self.sim.time), "discharge")
             if self.status == "running":
                 self.status = "ok"
         except KeyboardInterrupt:
@@ -514,8 +529,7 @@ class ExchangerRun:
             self._recorder.save_gif(gif, fps=10)
         ckpt = None
         try:
-            ckpt = self.out / "checkpoint.npz"
-            self.sim.save_checkpoint(ckpt, extra=self._host_state())
+            ckpt = self.checkpoint()
         except Exception as e:  # a broken state must not hide the summary
             ckpt = None
             self.message += f" (checkpoint not written: {e})"
@@ -558,8 +572,53 @@ class ExchangerRun:
 
     def _host_state(self) -> dict:
         st = self.st
+        scalars = {"phase": st.phase, "t_open": st.t_open, "pending": st.pending,
+                   "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
+                   "last_discharge_t": st.last_discharge_t, "rng": self.rng.bit_generator.state,
+                   "fill_state": getattr(self, "fill_state", None), "timings": self.timings}
         return {"t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled,
-                "phase": np.array(st.phase), "t_open": np.array(np.nan if st.t_open is None else st.t_open)}
+                "residence": np.array(st.residence), "residence_recycled": np.array(st.residence_recycled),
+                "host_json": np.array(json.dumps(scalars, default=_json_default))}
+
+    def checkpoint(self) -> Path:
+        """Write the full state (engine + run bookkeeping) to checkpoint.npz, atomically."""
+        tmp = self.out / "checkpoint.tmp.npz"
+        self.sim.save_checkpoint(tmp, extra=self._host_state())
+        path = self.out / "checkpoint.npz"
+        tmp.replace(path)
+        return path
+
+    def _restore(self) -> None:
+        path = self.out / "checkpoint.npz"
+        if not path.exists():
+            raise ConfigError(f"cannot resume: no checkpoint.npz in {self.out}")
+        x = self.sim.load_checkpoint(path)
+        st = self.st
+        st.t_insert, st.generation, st.recycled = x["t_insert"], x["generation"], x["recycled"].astype(bool)
+        st.residence, st.residence_recycled = x["residence"].tolist(), x["residence_recycled"].tolist()
+        h = json.loads(str(x["host_json"]))
+        st.phase, st.t_open, st.pending = h["phase"], h["t_open"], h["pending"]
+        st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
+        st.last_discharge_t = h["last_discharge_t"]
+        self.rng.bit_generator.state = h["rng"]
+        if h["fill_state"] is not None:
+            self.fill_state = h["fill_state"]
+        self.timings.update(h["timings"])
+        csv_path = self.out / "timeseries.csv"
+        if csv_path.exists():
+            with csv_path.open() as fh:
+                for r in csv.DictReader(fh):
+                    if float(r["t_s"]) <= self.sim.time + 1e-9:
+                        self.rows.append({k: (v if k == "phase" else float(v)) for k, v in r.items()})
+            # rewrite the CSV up to the checkpoint, then append
+            with csv_path.open("w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(self.rows[0]) if self.rows else [])
+                if self.rows:
+                    w.writeheader()
+                    w.writerows(self.rows)
+            if self.rows:
+                self._csv_file = csv_path.open("a", newline="")
+                self._csv = csv.DictWriter(self._csv_file, fieldnames=list(self.rows[0]))
 
 
 def _json_default(o):
@@ -572,6 +631,10 @@ def _json_default(o):
     raise TypeError(type(o))
 
 
-def run_exchanger(cfg: RunConfig, out_dir, progress: bool = False) -> dict:
-    """Run one exchanger discharge and return its summary (also written to summary.json)."""
-    return ExchangerRun(cfg, out_dir, progress=progress).execute()
+def run_exchanger(cfg: RunConfig, out_dir, progress: bool = False, resume: bool = False) -> dict:
+    """Run one exchanger discharge and return its summary (also written to summary.json).
+
+    ``resume=True`` continues the run in ``out_dir`` from its checkpoint (``cfg`` may extend
+    ``run.discharge_s``).
+    """
+    return ExchangerRun(cfg, out_dir, progress=progress).execute(resume=resume)

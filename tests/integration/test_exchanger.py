@@ -66,3 +66,22 @@ def test_outlet_narrower_than_particle_is_refused(tmp_path):
 
     with pytest.raises(GeometryError, match="outlet_width"):
         run_exchanger(mini(outlet_width_mm=3.0), tmp_path / "n")
+
+
+def test_resume_from_checkpoint_continues_exactly(tmp_path):
+    from taichi_dem import runtime
+
+    straight = ExchangerRun(mini(discharge_s=0.4), tmp_path / "straight")
+    straight.execute()
+    ref = straight.sim.state()["position"]
+    runtime.reset()
+    run_exchanger(mini(discharge_s=0.2), tmp_path / "split")
+    runtime.reset()
+    resumed = ExchangerRun(mini(discharge_s=0.4), tmp_path / "split")
+    s = resumed.execute(resume=True)
+    assert s["status"] == "ok"
+    assert resumed.sim.time == pytest.approx(straight.sim.time)
+    # rebuild timing differs after a resume, the physics does not: same bits
+    assert np.array_equal(resumed.sim.state()["position"], ref)
+    t = [float(line.split(",")[0]) for line in (tmp_path / "split" / "timeseries.csv").read_text().splitlines()[1:]]
+    assert all(b > a for a, b in zip(t, t[1:], strict=False))
