@@ -251,7 +251,8 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
     narrow beaker, so its packing is lower than the full beaker's by roughly 3 (R/R_b) × (1 − φ_wall/φ)
     ≈ 0.02–0.03; random loose-to-close packing of monosized spheres is 0.55–0.64.
 
-    Default names: ``packing_fraction`` [1], ``bulk_density`` [kg/m³], ``particle_density`` [kg/m³].
+    Default names: ``packing_fraction`` [1], ``bulk_density`` [kg/m³], ``particle_density`` [kg/m³] and, for
+    diagnosis, ``packing_fraction_core`` (centres more than 1.5 d from the wall and the floor).
     """
     _check_size(size)
     from taichi_dem import Cylinder, Plane, Simulation, runtime
@@ -284,9 +285,14 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
     pos = s["position"][s["active"]]
     rr, zz = _top_surface(pos, d, rb)
     z_cut = float(np.median(zz)) - 1.5 * d
-    phi = float(np.sum(pos[:, 2] < z_cut) * (4 / 3) * math.pi * r**3 / (math.pi * rb**2 * z_cut))
+    v_p = (4 / 3) * math.pi * r**3
+    phi = float(np.sum(pos[:, 2] < z_cut) * v_p / (math.pi * rb**2 * z_cut))
+    rc = rb - 1.5 * d  # core: away from the wall and floor layers, for diagnosis
+    core = (np.hypot(pos[:, 0], pos[:, 1]) < rc) & (pos[:, 2] > 1.5 * d) & (pos[:, 2] < z_cut)
+    phi_core = float(core.sum() * v_p / (math.pi * rc**2 * (z_cut - 1.5 * d)))
     runtime.reset()
-    values = {"packing_fraction": phi, "bulk_density": phi * pc.density, "particle_density": pc.density}
+    values = {"packing_fraction": phi, "bulk_density": phi * pc.density, "particle_density": pc.density,
+              "packing_fraction_core": phi_core}
     return _named(setup, values, {k: k for k in values})
 
 
@@ -447,8 +453,9 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
 
     mc, pc = _model(model), _particles(setup)
     reqs = setup.get("observables") or []
+    box_reqs = [q for q in reqs if "x_mm" in q]
     boxes = [AreaBox(f"box{k}", q["x_mm"][0] * 1e-3, q["x_mm"][1] * 1e-3, q["z_mm"][0] * 1e-3, q["z_mm"][1] * 1e-3)
-             for k, q in enumerate(reqs) if "x_mm" in q]
+             for k, q in enumerate(box_reqs)]
     tmp = None
     if setup.get("out_dir"):
         out = Path(setup["out_dir"])
