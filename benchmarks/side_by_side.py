@@ -9,7 +9,8 @@
    ``benchmarks/liggghts/<preset>/``). The settle (outlet closed) runs once, at the largest rank count,
    and is reused by every discharge run (``--reuse-settle`` also reuses an earlier one with the same
    deck); then the discharge runs from the same restart at 1, 2, ... MPI ranks. Speed = discharge
-   steps × mean atoms / LIGGGHTS' "Loop time" of the discharge run (particle-steps per second).
+   steps × mean atoms / the sum of LIGGGHTS' "Loop time"s of the discharge run (which runs in 0.02 s
+   recycle chunks), in particle-steps per second.
 3. Mass flow, both codes the same way: the mass that has crossed 2 r below the slot plane per second
    in steady state. LIGGGHTS records the counted mass every 0.01 s; the interval flows get tdem's own
    estimator (``taichi_dem.sensors``: MSER-5 warm-up truncation, then the mean with a batch-means
@@ -44,6 +45,11 @@ from benchmarks.make_liggghts_deck import make_deck  # noqa: E402
 from taichi_dem.sensors import batch_mean, mser_truncation  # noqa: E402
 
 CASES = {"20k": "bench20k", "full": "seed"}
+#: tdem bench's fixed seed (taichi_dem.bench.BENCH_SEED), so both start from the same lattice
+try:
+    from taichi_dem.bench import BENCH_SEED
+except ImportError:  # pragma: no cover - older tdem without the bench module
+    BENCH_SEED = 12345
 INSTALL_HINT = ("liggghts was not found on the PATH. Install LIGGGHTS 3.8 (Debian/Ubuntu package) with\n"
                 "    sudo apt-get install liggghts\n"
                 "(MPI runs use: mpirun -np 2 liggghts -in deck). This script does not install anything.")
@@ -73,8 +79,26 @@ def read_massflow(path: Path) -> np.ndarray:
     return np.array(rows).reshape(-1, 4)
 
 
+def window_mass_flow(rows: np.ndarray, dt: float, start_step: int) -> dict:
+    """Mass flow [g/s] over the timed window (steps >= start_step), as ``tdem bench`` measures it:
+    discharged mass / window time, standard error from up to 10 batch means of the sample flows."""
+    rows = rows[rows[:, 0] >= start_step]
+    if len(rows) < 3:
+        return {"detected": False, "reason": f"only {len(rows)} samples in the window"}
+    t = rows[:, 0] * dt
+    m = rows[:, 1]
+    q = 1e3 * np.diff(m) / np.diff(t)
+    nb = min(10, len(q))
+    err = float(np.std([b.mean() for b in np.array_split(q, nb)], ddof=1) / math.sqrt(nb)) if nb > 1 else math.nan
+    return {"detected": True, "mass_flow_gps": float(1e3 * (m[-1] - m[0]) / (t[-1] - t[0])),
+            "mass_flow_err_gps": err, "samples": int(len(q)), "window_s": float(t[-1] - t[0]),
+            "discharged_g": float(1e3 * m[-1]), "discharged_n": int(rows[-1, 2]),
+            "mean_atoms": float(rows[:, 3].mean())}
+
+
 def steady_mass_flow(rows: np.ndarray, dt: float) -> dict:
-    """Steady mass flow [g/s] ± standard error from the cumulative counted mass (tdem's estimator)."""
+    """Steady mass flow [g/s] ± standard error of a whole record (tdem's run estimator: MSER-5
+    warm-up truncation, then the mean with a batch-means standard error)."""
     if len(rows) < 3:
         return {"detected": False, "reason": f"only {len(rows)} samples"}
     t = rows[:, 0] * dt
@@ -83,7 +107,7 @@ def steady_mass_flow(rows: np.ndarray, dt: float) -> dict:
     k = mser_truncation(q)
     mean, err, n = batch_mean(q[k:])
     return {"detected": n >= 4, "mass_flow_gps": mean, "mass_flow_err_gps": err, "samples": int(n),
-            "start_after_opening_s": float(t[k] - t[0] + (t[1] - t[0])) if len(t) > 1 else 0.0,
+            "start_after_opening_s": float(t[k + 1] - t[0]),
             "discharged_g": float(1e3 * m[-1]), "discharged_n": int(rows[-1, 2]),
             "mean_atoms": float(rows[:, 3].mean())}
 
@@ -101,7 +125,10 @@ def _run(cmd: list[str], cwd: Path, log: Path, timeout: float) -> tuple[int, flo
     return rc, time.perf_counter() - t0
 
 
-def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_settle: bool) -> dict:
+def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_settle: bool,
+                 warmup_steps: int = 0) -> dict:
+    """Settle once, then the discharge at each rank count; speed and flow over the steps after
+    ``warmup_steps`` (the flow development, untimed as in ``tdem bench``)."""
     meta = json.loads((deck_dir / "deck.json").read_text())
     settle_key = {k: meta[k] for k in ("preset", "seed", "fill_steps", "lattice_particles", "dt_s")}
     stamp = deck_dir / "settled.json"
@@ -132,11 +159,20 @@ def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_se
         loops = parse_loop_times(log.read_text())
         if not loops:
             raise RuntimeError(f"no 'Loop time' line in {log}")
-        loop = loops[-1]
-        flow = steady_mass_flow(read_massflow(deck_dir / f"massflow_{tag}.txt"), meta["dt_s"])
+        # the discharge runs in recycle chunks: sum the loop times and steps of the chunks after the
+        # warm-up (a chunk counts when it starts at or after warmup_steps)
+        starts = np.cumsum([0] + [x["steps"] for x in loops[:-1]])
+        timed = [x for x, s0 in zip(loops, starts, strict=True) if s0 >= warmup_steps] or loops
+        first = int(starts[len(loops) - len(timed)])
+        loop = {"loop_s": sum(x["loop_s"] for x in timed), "steps": sum(x["steps"] for x in timed),
+                "atoms": loops[-1]["atoms"], "chunks": len(timed)}
+        rows = read_massflow(deck_dir / f"massflow_{tag}.txt")
+        step0 = int(rows[0, 0]) if len(rows) else 0
+        flow = window_mass_flow(rows, meta["dt_s"], step0 + first)
+        flow["whole_record_mser"] = steady_mass_flow(rows, meta["dt_s"])
         atoms = flow.get("mean_atoms", loop["atoms"])
         out["runs"].append({"ranks": ranks, "steps": loop["steps"], "loop_s": loop["loop_s"],
-                            "atoms_end": loop["atoms"], "mean_atoms": atoms,
+                            "atoms_end": loop["atoms"], "mean_atoms": atoms, "chunks": loop["chunks"],
                             "particle_steps_per_s": loop["steps"] * atoms / loop["loop_s"],
                             "ms_per_step": 1e3 * loop["loop_s"] / loop["steps"], "wall_s": wall,
                             "load_avg_before": load, "flow": flow})
@@ -151,6 +187,10 @@ def run_tdem(case: str, threads: int, json_path: Path, extra: list[str], timeout
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed (rc {r.returncode}):\n{r.stderr[-2000:]}")
     res = json.loads(json_path.read_text())
+    if isinstance(res, dict) and "results" in res:
+        res = res["results"]
+    if isinstance(res, list):  # a list of case results: take this case's
+        res = next((x for x in res if x.get("case") == case), res[0])
     res["load_avg_before"] = load
     return res
 
@@ -158,10 +198,13 @@ def run_tdem(case: str, threads: int, json_path: Path, extra: list[str], timeout
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="tdem vs LIGGGHTS 3.8 on the same exchanger discharge")
     ap.add_argument("--case", choices=sorted(CASES), default="20k")
-    ap.add_argument("--steps", type=int, default=5000, help="LIGGGHTS discharge steps (outlet open)")
-    ap.add_argument("--fill-steps", type=int, default=8000, help="LIGGGHTS settling steps (outlet closed)")
+    ap.add_argument("--steps", type=int, default=2550,
+                    help="timed discharge steps, both codes (tdem bench --steps; LIGGGHTS after its warm-up)")
+    ap.add_argument("--fill-s", type=float, default=0.3, help="settle time, outlet closed (tdem bench: 0.3 s)")
+    ap.add_argument("--flow-s", type=float, default=0.15,
+                    help="untimed flow development after opening (tdem bench: 0.15 s)")
     ap.add_argument("--cores", default="1,2", help="comma-separated thread / MPI rank counts")
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=BENCH_SEED, help="lattice seed (tdem bench's BENCH_SEED)")
     ap.add_argument("--skip-tdem", action="store_true", help="LIGGGHTS only")
     ap.add_argument("--skip-liggghts", action="store_true", help="tdem only")
     ap.add_argument("--tdem-arg", action="append", default=[], help="extra argument for tdem bench (repeatable)")
@@ -189,14 +232,20 @@ def main(argv=None) -> int:
         for n in cores:
             jp = a.out.parent / f"tdem_{a.case}_t{n}.json"
             print(f"tdem bench --case {a.case} --threads {n} ...", flush=True)
-            result["tdem"][str(n)] = run_tdem(a.case, n, jp, a.tdem_arg, a.timeout)
+            res = run_tdem(a.case, n, jp, ["--steps", str(a.steps), *a.tdem_arg], a.timeout)
+            result["tdem"][str(n)] = res
 
     if not a.skip_liggghts:
         deck_dir = a.deck_dir or HERE / "liggghts" / preset
-        make_deck(preset, deck_dir, steps=a.steps, fill_steps=a.fill_steps, seed=a.seed)
-        print(f"LIGGGHTS deck {deck_dir}; settle {a.fill_steps} steps, discharge {a.steps} steps at ranks {cores}",
-              flush=True)
-        result["liggghts"] = run_liggghts(deck_dir, cores, a.timeout, a.reuse_settle)
+        from benchmarks.make_liggghts_deck import tdem_time_step
+        from taichi_dem.config import RunConfig
+
+        dt = tdem_time_step(RunConfig())
+        fill_steps, warmup = int(round(a.fill_s / dt)), int(round(a.flow_s / dt))
+        make_deck(preset, deck_dir, steps=warmup + a.steps, fill_steps=fill_steps, seed=a.seed)
+        print(f"LIGGGHTS deck {deck_dir}; settle {fill_steps} steps, discharge {warmup} + {a.steps} timed steps "
+              f"at ranks {cores}", flush=True)
+        result["liggghts"] = run_liggghts(deck_dir, cores, a.timeout, a.reuse_settle, warmup_steps=warmup)
 
     # ------------------------------------------------------------------ table
     rows = []

@@ -28,7 +28,7 @@ from taichi_dem.materials import Material, rayleigh_time_step  # noqa: E402
 @pytest.fixture(scope="module")
 def deck(tmp_path_factory):
     out = tmp_path_factory.mktemp("deck")
-    path = mk.make_deck("bench20k", out, steps=123, fill_steps=45, seed=3)
+    path = mk.make_deck("bench20k", out, steps=1234, fill_steps=45, seed=3)
     return path, out, json.loads((out / "deck.json").read_text())
 
 
@@ -66,8 +66,13 @@ def test_expected_commands(deck):
     dis = t["discharge.in"]
     assert "read_restart settled.restart" in dis and "zplane" not in dis
     assert re.search(r"massflow/mesh mesh outlet vec_side 0.0 0.0 -1.0 .*delete_atoms yes", dis)
-    assert "insert/pack" in dis and f"insert_every {meta['recycle_every_steps']}" in dis
-    assert f"run {meta['steps']}" in dis and meta["steps"] == 123
+    # discharge in recycle chunks (0.02 s) with a one-shot insert/pack before each
+    every = meta["recycle_every_steps"]
+    assert every == round(RunConfig().run.recycle_interval_s / meta["dt_s"])
+    assert "insert/pack" in dis and "insert_every once" in dis and "jump SELF recycle" in dis
+    n_chunks = len(re.search(r"^variable pseed index (.+)$", dis, re.M)[1].split())
+    runs = [int(x) for x in re.findall(r"^run (\d+)$", dis, re.M)]
+    assert runs[0] == every and n_chunks * every + sum(runs[1:]) == meta["steps"] == 1234
 
 
 def test_time_step_is_tdems(deck):
