@@ -63,8 +63,10 @@ class ContactConfig:
     friction: float = 0.268
     rolling_friction: float = 0.001
     rolling_damping: float = 0.3
+    cohesion: float = 0.0
 
     def __post_init__(self):
+        _check(self.cohesion >= 0, f"cohesion must be >= 0 J/m3, got {self.cohesion}")
         _check(0 < self.restitution <= 1, f"restitution must be in (0, 1], got {self.restitution}")
         _check(self.friction >= 0, f"friction must be >= 0, got {self.friction}")
         _check(self.rolling_friction >= 0, f"rolling_friction must be >= 0, got {self.rolling_friction}")

@@ -118,7 +118,8 @@ class ExchangerRun:
             Material("glass", cfg.materials.glass.density, cfg.materials.glass.youngs_modulus * s,
                      cfg.materials.glass.poisson),
         ]
-        inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping)
+        inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping,
+                             c.cohesion)
                  for other, c in (("particle", m.particle_particle), ("steel", m.particle_steel),
                                   ("glass", m.particle_glass))]
         # Side walls reach above the top so a lattice fill (looser than the settled bed) fits.

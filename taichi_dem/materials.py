@@ -76,6 +76,9 @@ class Interaction:
         Rolling resistance coefficient μr ≥ 0 (dimensionless; torque limit μr R* Fn).
     rolling_damping : float
         Viscous rolling damping ratio ηr ≥ 0 of the EPSD model (Ai et al. 2011 use 0.3).
+    cohesion : float
+        Cohesion energy density k_c ≥ 0 [J/m³] of the simplified JKR model (LIGGGHTS ``sjkr``):
+        an attractive normal force k_c · A over the contact area A = π R* δ while in contact.
     """
 
     a: str
@@ -84,9 +87,12 @@ class Interaction:
     friction: float
     rolling_friction: float = 0.0
     rolling_damping: float = 0.3
+    cohesion: float = 0.0
 
     def __post_init__(self):
         tag = f"Interaction({self.a!r}, {self.b!r})"
+        if not self.cohesion >= 0.0:
+            raise ConfigError(f"{tag}: cohesion must be >= 0 J/m3, got {self.cohesion}")
         if not 0.0 < self.restitution <= 1.0:
             raise ConfigError(f"{tag}: restitution must be in (0, 1], got {self.restitution}")
         if not self.friction >= 0.0:
@@ -148,7 +154,7 @@ class PairTable:
         (see :meth:`require`), so a misspelt material never silently gets zero friction.
     """
 
-    FIELDS = ("e_star", "g_star", "beta", "mu_s", "mu_r", "eta_r")
+    FIELDS = ("e_star", "g_star", "beta", "mu_s", "mu_r", "eta_r", "k_coh")
 
     def __init__(self, materials: list[Material], interactions: list[Interaction]):
         names = [m.name for m in materials]
@@ -190,6 +196,7 @@ class PairTable:
                 "mu_s": it.friction,
                 "mu_r": it.rolling_friction,
                 "eta_r": it.rolling_damping,
+                "k_coh": it.cohesion,
             }
             ia, ib = self.index[it.a], self.index[it.b]
             out[(ia, ib)] = row

@@ -17,6 +17,9 @@ Tangential (Mindlin 1949 no-slip stiffness, incremental force history)::
     |F_t| ≤ μs F_n : when exceeded, F_t is scaled to μs F_n and the spring history is reset
     so that spring + damping equals the capped force (LAMMPS GRANULAR ``mindlin``).
 
+Cohesion (simplified JKR, LIGGGHTS ``cohesion sjkr``): ``F_n −= k_c π R* δ``, the cohesion energy
+density times the Hertz contact area π a² = π R* δ, while the bodies overlap. Zero by default.
+
 ``rot`` (done by the caller) projects the stored history onto the current tangent plane and
 restores its length (LIGGGHTS ``tangential_history``).
 """
@@ -24,6 +27,7 @@ restores its length (LIGGGHTS ``tangential_history``).
 import taichi as ti
 
 SQRT_5_6 = 0.9128709291752769  # sqrt(5/6), from the Tsuji damping coefficient
+PI = 3.141592653589793
 
 
 @ti.func
@@ -52,6 +56,7 @@ def hertz_mindlin(delta, delta_rate, v_t, ft_old, r_star, m_star, p, dt):
     s_t = 8.0 * p.g_star * sqrt_rd
     kn = (4.0 / 3.0) * p.e_star * sqrt_rd
     fn = kn * delta + (-2.0 * SQRT_5_6 * p.beta) * ti.sqrt(s_n * m_star) * delta_rate
+    fn -= p.k_coh * PI * r_star * delta
     c_t = (-2.0 * SQRT_5_6 * p.beta) * ti.sqrt(s_t * m_star)
     ft_hist = ft_old - s_t * dt * v_t
     ft = ft_hist - c_t * v_t

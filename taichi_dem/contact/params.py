@@ -12,10 +12,10 @@ def pair_params_type(fp):
 
     Members: ``e_star`` E* [Pa], ``g_star`` G* [Pa], ``beta`` damping ratio (≤ 0),
     ``mu_s`` sliding friction, ``mu_r`` rolling friction, ``eta_r`` rolling damping ratio,
-    ``defined`` 1 if an Interaction was given for the pair.
+    ``k_coh`` cohesion energy density [J/m³], ``defined`` 1 if an Interaction was given for the pair.
     """
     return ti.types.struct(
-        e_star=fp, g_star=fp, beta=fp, mu_s=fp, mu_r=fp, eta_r=fp, defined=ti.i32
+        e_star=fp, g_star=fp, beta=fp, mu_s=fp, mu_r=fp, eta_r=fp, k_coh=fp, defined=ti.i32
     )
 
 

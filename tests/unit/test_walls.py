@@ -93,3 +93,19 @@ def test_slot_floor_outside_aperture_is_solid():
     s = sim.state()
     assert R - s["position"][0, 2] == pytest.approx(static_overlap(STEEL), rel=0.01)
     assert not s["active"][1] and len(sim.discharged()) == 1
+
+
+def test_cohesion_deepens_resting_overlap_as_sjkr_predicts():
+    # m g + k_c π R δ = 4/3 E* √R δ^{3/2}  (Hertz + simplified-JKR attraction), solved for δ
+    from scipy.optimize import brentq
+
+    k_c = 2e5  # J/m3
+    sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.3, 0.5),
+                                     Interaction("bead", "steel", 0.3, 0.5, 0.05, cohesion=k_c)],
+                     walls=[Plane((0, 0, 0), (0, 0, 1), "steel")], capacity=1, precision="f64")
+    sim.add_particles([[0, 0, R * 1.01]], R, "bead")
+    sim.run(duration=0.3)
+    e = effective_youngs(BEAD, STEEL)
+    delta = brentq(lambda d: 4 / 3 * e * math.sqrt(R) * d**1.5 - MASS * G - k_c * math.pi * R * d, 1e-12, 1e-3)
+    assert delta > 1.2 * static_overlap(STEEL)  # the attraction matters at this k_c
+    assert R - sim.state()["position"][0, 2] == pytest.approx(delta, rel=0.01)
