@@ -24,6 +24,7 @@ from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.sensors import AreaBox, area_velocities, batch_mean, mser_truncation
 
 BAND_COUNT = 4
+SPEED_SCALE_MM_S = 50.0  # fixed colour scale of speed frames, so frames of a GIF compare
 SERIES_AREAS = ("a", "b", "c", "d")
 
 
@@ -412,12 +413,14 @@ class ExchangerRun:
             side = render.Renderer((lo, hi), view="side", height_px=hpx)
             seg_f, seg_s = self._segments()
             frames_dir = self.out / "frames" if self.cfg.output.save_pngs else None
+            cbar = (0.0, SPEED_SCALE_MM_S, "speed [mm/s]") if self.cfg.output.color_by == "speed" else None
             self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
-                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir)
+                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir,
+                                                  colorbar=cbar)
         s = self.sim.state()
         a = s["active"]
         if self.cfg.output.color_by == "speed":
-            colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(s["velocity"][a], axis=1), vmax=50.0)
+            colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(s["velocity"][a], axis=1), vmax=SPEED_SCALE_MM_S)
         else:
             colors = render.colors_by_band(s["tag"][a])
         cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self._q_so_far():.1f} g/s"

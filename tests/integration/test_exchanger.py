@@ -85,3 +85,20 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
     assert np.array_equal(resumed.sim.state()["position"], ref)
     t = [float(line.split(",")[0]) for line in (tmp_path / "split" / "timeseries.csv").read_text().splitlines()[1:]]
     assert all(b > a for a, b in zip(t, t[1:], strict=False))
+
+
+def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
+    import imageio.v3 as iio
+    import meshio
+
+    cfg = mini(fill="pour", settle_s=0.3, discharge_s=0.15).replace(
+        output={"frame_interval_s": 0.1, "color_by": "speed", "vtk_interval_s": 0.2})
+    s = run_exchanger(cfg, tmp_path / "p")
+    assert s["status"] == "ok"
+    assert s["fill"]["particles"] > 300  # the paper's way: injected at the top with the outlet closed
+    vtus = sorted((tmp_path / "p" / "vtk").glob("*.vtu"))
+    assert len(vtus) == 2
+    m = meshio.read(vtus[-1])
+    assert {"velocity", "radius", "tag"} <= set(m.point_data) and len(m.points) > 300
+    frames = iio.imread(tmp_path / "p" / "flow.gif", index=None)
+    assert frames.shape[0] >= 4
