@@ -241,7 +241,11 @@ def main(argv=None) -> int:
         from taichi_dem.config import RunConfig
 
         dt = tdem_time_step(RunConfig())
-        fill_steps, warmup = int(round(a.fill_s / dt)), int(round(a.flow_s / dt))
+
+        cfg = RunConfig()
+        every = max(1, int(round(cfg.run.recycle_interval_s / dt)))
+        # warm-up rounded up to whole recycle chunks, so the timed window is exactly --steps steps
+        fill_steps, warmup = int(round(a.fill_s / dt)), every * math.ceil(round(a.flow_s / dt) / every)
         make_deck(preset, deck_dir, steps=warmup + a.steps, fill_steps=fill_steps, seed=a.seed)
         print(f"LIGGGHTS deck {deck_dir}; settle {fill_steps} steps, discharge {warmup} + {a.steps} timed steps "
               f"at ranks {cores}", flush=True)
