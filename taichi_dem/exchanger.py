@@ -186,6 +186,18 @@ class ExchangerRun:
                 self._insert_top(10**9, velocity=-0.5)
                 self._advance_phase(min(0.02, t_end - self.sim.time), "fill")
         self._strike_off()
+        self._top_up()
+
+    def _top_up(self, rounds: int = 8, settle_s: float = 0.04):
+        """Fill the top layer until the bed reaches the rim (a settled lattice can end below it,
+        e.g. in thin slices where walls loosen the packing): insert into free spots of the top
+        slab, let them settle, repeat while more than 0.2 % of the bed still fits."""
+        for _ in range(rounds):
+            n = self._insert_top(10**9)
+            if n <= 0.002 * self.sim.particles.count():
+                break
+            self._advance_phase(settle_s, "fill")
+            self._strike_off()
 
     def _strike_off(self):
         """Remove particles above the rim (z > height), like levelling a filled beaker."""
