@@ -47,8 +47,16 @@ def _particles(setup: dict):
     from taichi_dem.config import ParticlesConfig
 
     p = dict(setup.get("particles", {}))
-    keep = {k: float(p[k]) for k in ("diameter_mm", "density", "youngs_modulus", "poisson") if k in p}
+    keep = {k: float(p[k]) for k in ("diameter_mm", "size_spread", "density", "youngs_modulus", "poisson")
+            if k in p}
     return ParticlesConfig(**keep)
+
+
+def _radii(pc, n: int, rng) -> np.ndarray | float:
+    """Particle radii: uniform in r (1 ± size_spread) (``particles.size_spread``), or the scalar r."""
+    if pc.size_spread > 0:
+        return pc.radius * (1 + pc.size_spread * rng.uniform(-1, 1, n))
+    return pc.radius
 
 
 def _materials_and_interactions(mc, pc):
@@ -61,7 +69,8 @@ def _materials_and_interactions(mc, pc):
     materials = [Material("particle", pc.density, pc.youngs_modulus * s, pc.poisson),
                  Material("steel", mats.steel.density, mats.steel.youngs_modulus * s, mats.steel.poisson),
                  Material("glass", mats.glass.density, mats.glass.youngs_modulus * s, mats.glass.poisson)]
-    inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping)
+    inter = [Interaction("particle", other, c.restitution, c.friction, c.rolling_friction, c.rolling_damping,
+                         c.cohesion)
              for other, c in (("particle", mc.particle_particle), ("steel", mc.particle_steel),
                               ("glass", mc.particle_glass))]
     return materials, inter
@@ -266,9 +275,10 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
         level = float(setup.get("volume_ml", 500.0)) * 1e-6 / (math.pi * rb**2)
     else:
         rb, level = 5 * d, 10 * d
-    spacing = 1.1 * d
-    z_fill = (level + 3 * d) * 0.62 / ((math.pi / 6) / 1.1**3)
-    pts = _lattice_in_cylinder(rb - 1.15 * r, 1.1 * r, z_fill, spacing, rng, 0.1 * d)
+    spacing = 1.1 * d * (1 + pc.size_spread)
+    z_fill = (level + 3 * d) * 0.62 / ((math.pi / 6) / (spacing / d) ** 3)
+    r_max = r * (1 + pc.size_spread)
+    pts = _lattice_in_cylinder(rb - 1.15 * r_max, 1.1 * r_max, z_fill, spacing, rng, 0.1 * d)
     height = z_fill + 4 * d
     mats, inter = _materials_and_interactions(mc, pc)
     walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
@@ -279,17 +289,18 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
                      domain=((-rb - d, -rb - d, -d), (rb + d, rb + d, height + 2 * d)))
     vel = np.zeros_like(pts)
     vel[:, 2] = -0.3 * rng.uniform(0, 1, len(pts))
-    sim.add_particles(pts, r, "particle", velocity=vel)
+    rad = _radii(pc, len(pts), rng)
+    sim.add_particles(pts, rad, "particle", velocity=vel)
     _settle(sim, 0.3, 3.0, 1e-9)
     s = sim.state()
     pos = s["position"][s["active"]]
     rr, zz = _top_surface(pos, d, rb)
     z_cut = float(np.median(zz)) - 1.5 * d
-    v_p = (4 / 3) * math.pi * r**3
-    phi = float(np.sum(pos[:, 2] < z_cut) * v_p / (math.pi * rb**2 * z_cut))
+    v_all = (4 / 3) * math.pi * np.broadcast_to(np.asarray(rad, float), (len(pts),))[s["active"]] ** 3
+    phi = float(np.sum(v_all[pos[:, 2] < z_cut]) / (math.pi * rb**2 * z_cut))
     rc = rb - 1.5 * d  # core: away from the wall and floor layers, for diagnosis
     core = (np.hypot(pos[:, 0], pos[:, 1]) < rc) & (pos[:, 2] > 1.5 * d) & (pos[:, 2] < z_cut)
-    phi_core = float(core.sum() * v_p / (math.pi * rc**2 * (z_cut - 1.5 * d)))
+    phi_core = float(np.sum(v_all[core]) / (math.pi * rc**2 * (z_cut - 1.5 * d)))
     runtime.reset()
     values = {"packing_fraction": phi, "bulk_density": phi * pc.density, "particle_density": pc.density,
               "packing_fraction_core": phi_core}
@@ -395,6 +406,16 @@ def _geometry_arg(geom, out: Path) -> str:
     return str(p)
 
 
+def _preset_outlet_mm(geom: str) -> float:
+    """The nominal outlet width [mm] of a geometry preset name or geometry file."""
+    import tomllib
+
+    p = Path(geom)
+    if not p.suffix:
+        p = Path(__file__).resolve().parent.parent / "assets" / "exchanger" / f"{geom}.toml"
+    return float(tomllib.loads(p.read_text())["outlet_width_mm"])
+
+
 def _box_run_class():
     from taichi_dem.exchanger import ExchangerRun
     from taichi_dem.sensors import area_velocities
@@ -467,9 +488,13 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
         geom = "mini" if size == "small" else _geometry_arg(setup.get("geometry", "seed"), out)
         run = {"geometry": geom, "seed": int(seed) + 1, "fill": "lattice",
                "settle_s": 0.3 if size == "small" else 0.6,
-               "discharge_s": 1.0 if size == "small" else float(setup.get("discharge_s", 5.0))}
+               "discharge_s": (min(1.0, float(setup.get("discharge_s", 1.0))) if size == "small"
+                               else float(setup.get("discharge_s", 5.0)))}
+        delta = float(setup.get("outlet_delta_mm", 0.0))
         if size == "full" and "outlet_width_mm" in setup:
-            run["outlet_width_mm"] = float(setup["outlet_width_mm"])
+            run["outlet_width_mm"] = float(setup["outlet_width_mm"]) + delta
+        elif delta != 0.0:
+            run["outlet_width_mm"] = _preset_outlet_mm(geom) + delta
         cfg = from_dict(RunConfig, {"run": run, "output": {"frame_interval_s": 0.0}})
         cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=cfg.materials, output=cfg.output)
         runtime.reset()
