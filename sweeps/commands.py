@@ -1,0 +1,113 @@
+"""Plain functions behind ``tdem validate / calibrate / diagnose / experiment`` (the CLI wires them in).
+
+Each takes the parsed arguments and an output folder, runs the library, writes JSON + Markdown into the
+folder and returns a short text summary. A model file is a TOML with a ``[model]`` table like a run
+config's (``[model.particle_glass] friction = 0.5``); ``None`` means the defaults of
+:class:`taichi_dem.config.ModelConfig`. ``observables`` restricts a set to some of its observables (names).
+
+* ``cmd_validate(data, model, out, size, seed)`` -> ``validation.json``, ``validation.md``
+* ``cmd_calibrate(data, params, observables, budget, model, out, size, seed)`` -> ``calibration.json/.md``
+* ``cmd_diagnose(data, model, out, size, seed, budget_per_candidate, observables, cache)`` ->
+  ``diagnosis.json/.md``
+* ``cmd_experiment(name, params, out, size, seed)`` -> ``experiment.json``: ``params`` are ``k=v`` strings;
+  a dotted key sets the model (``particle_glass.friction=0.5``, ``all.rolling_friction=0.03``) or a setup
+  knob (``particles.size_spread=0.1``, ``apparatus.outlet_delta_mm=-1``), a plain key sets the experiment's
+  setup (``angle_deg=3``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import tomllib
+
+
+def load_model(path: str | None) -> dict:
+    """The ``[model]`` table of a TOML file (validated by :class:`taichi_dem.config.ModelConfig`)."""
+    if not path:
+        return {}
+    from taichi_dem.config import ModelConfig, from_dict
+
+    d = tomllib.loads(Path(path).read_text()).get("model", {})
+    from_dict(ModelConfig, dict(d), "model")
+    return d
+
+
+def _set(data: str, observables: list[str] | None):
+    from sweeps.validate import as_set
+
+    ms = as_set(data)
+    if observables:
+        ms = dataclasses.replace(ms, observables=tuple(ms[n] for n in observables))
+    return ms
+
+
+def _write(out: Path, stem: str, result: dict, md: str) -> None:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+    (out / f"{stem}.md").write_text(md)
+
+
+def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", seed: int = 0,
+                 observables: list[str] | None = None) -> str:
+    from sweeps.validate import validate, write_report
+
+    r = validate(_set(data, observables), load_model(model), size=size, seed=seed)
+    write_report(r, out)
+    worst = max(r["observables"].items(), key=lambda kv: abs(kv[1]["z"]))
+    return (f"{r['set']}: χ²/n = {r['chi2_per_n']:.3g} over {r['n']} observables, worst {worst[0]} "
+            f"z = {worst[1]['z']:+.2f}; {r['runs']} runs, {r['elapsed_s']:.0f} s -> {out}/validation.md")
+
+
+def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = None, budget: int = 20,
+                  model: str | None = None, out: Path = Path("calibration"), size: str = "full",
+                  seed: int = 0) -> str:
+    from sweeps.calibrate import calibrate, markdown
+
+    r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed)
+    _write(out, "calibration", r, markdown(r))
+    vals = ", ".join(f"{p} = {v['value']:.4g} ± {v['err']:.2g}" for p, v in r["values"].items())
+    return (f"{r['set']}: {vals}; χ² {r['chi2_before']:.3g} -> {r['chi2_after']:.3g}; {r['evaluations']} "
+            f"evaluations, {r['elapsed_s']:.0f} s -> {out}/calibration.md")
+
+
+def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
+                 seed: int = 0, budget_per_candidate: int = 4, observables: list[str] | None = None,
+                 cache: str | None = None) -> str:
+    from sweeps.diagnose import diagnose, markdown
+
+    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed,
+                 budget_per_candidate=budget_per_candidate, cache=cache)
+    _write(out, "diagnosis", r, markdown(r))
+    c = r["cause"]
+    return f"{r['set']}: {c['name'] or c['status']} — {c['evidence']} ({r['runs']} runs, {r['elapsed_s']:.0f} s)"
+
+
+def cmd_experiment(name: str, params: list[str] | None = None, out: Path = Path("experiment"), size: str = "full",
+                   seed: int = 0) -> str:
+    from sweeps.calibrate import apply
+    from sweeps.experiments import EXPERIMENTS
+    from sweeps.validate import apply_knobs
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
+    dotted, setup = {}, {}
+    for kv in params or []:
+        k, _, v = kv.partition("=")
+        try:
+            val = float(v)
+        except ValueError:
+            val = v
+        (dotted if "." in k else setup)[k] = val
+    model, knobs = apply({}, None, dotted)
+    t0 = time.perf_counter()
+    res = EXPERIMENTS[name](model, apply_knobs(setup, knobs), size=size, seed=seed)
+    r = {"experiment": name, "size": size, "seed": seed, "model": model, "setup": setup, "knobs": knobs,
+         "result": res, "elapsed_s": time.perf_counter() - t0}
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "experiment.json").write_text(json.dumps(r, indent=2, default=float) + "\n")
+    return f"{name} ({size}): " + ", ".join(f"{k} = {v:.4g}" for k, v in res.items()) + f" ({r['elapsed_s']:.0f} s)"
