@@ -234,6 +234,70 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
         typer.echo(f"wrote {json_out}")
 
 
+SizeOpt = Annotated[str, typer.Option("--size", help="full (the real apparatus) or small (reduced, for quick checks)")]
+ModelOpt = Annotated[str | None, typer.Option("--model", help="Model TOML with a [model] table (default: the "
+                                              "paper's parameters).")]
+ObsOpt = Annotated[str | None, typer.Option("--observables", help="Comma-separated observable names (default: all).")]
+
+
+def _names(text: str | None) -> list[str] | None:
+    return [t.strip() for t in text.split(",") if t.strip()] if text else None
+
+
+def _data_command(fn, out: Path, **kw):
+    try:
+        typer.echo(fn(out=out, **kw))
+    except (ValueError, FileNotFoundError) as e:  # DataError, ConfigError, GeometryError
+        _fail(str(e))
+    typer.echo(f"outputs in {out}")
+
+
+@app.command()
+def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML path or name in assets/data)")],
+             model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
+             seed: SeedOpt = None):
+    """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
+    from sweeps.commands import cmd_validate
+
+    _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
+                  seed=seed or 0, observables=_names(observables))
+
+
+@app.command()
+def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
+              params: Annotated[str, typer.Option("--params", help="Parameters to fit, e.g. all.rolling_friction")],
+              observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
+              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+    """Fit model parameters to measured observables (derivative-free, within a run budget)."""
+    from sweeps.commands import cmd_calibrate
+
+    _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
+                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
+
+
+@app.command()
+def diagnose(data: Annotated[str, typer.Argument(help="Measurement set")], model: ModelOpt = None,
+             observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
+             budget: Annotated[int, typer.Option("--budget", help="Model runs per candidate")] = 4):
+    """What the model gets wrong, which candidate extension explains it, and the gain."""
+    from sweeps.commands import cmd_diagnose
+
+    _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
+                  seed=seed or 0, budget_per_candidate=budget, observables=_names(observables))
+
+
+@app.command()
+def experiment(name: Annotated[str, typer.Argument(help="rolling, beaker, repose or discharge")],
+               param: Annotated[list[str] | None, typer.Option("--param", help="k=v, e.g. all.rolling_friction=0.03"
+                                                               )] = None,
+               size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+    """Run one virtual experiment and print its predictions."""
+    from sweeps.commands import cmd_experiment
+
+    _data_command(cmd_experiment, out or _default_out(f"experiment-{name}"), name=name, params=param,
+                  size=size, seed=seed or 0)
+
+
 @geometry_app.command("info")
 def geometry_info(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed"):
     """Dimensions, free volume (analytic and mesh) and velocity areas of a geometry."""

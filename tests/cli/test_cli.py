@@ -96,3 +96,19 @@ def test_geometry_commands(tmp_path):
     stl = tmp_path / "seed.stl"
     assert invoke("geometry", "export", "seed", "--out", stl).exit_code == 0
     assert stl.stat().st_size > 1000
+
+
+def test_experiment_and_validate_commands(tmp_path):
+    res = invoke("experiment", "rolling", "--size", "small", "--param", "all.rolling_friction=0.03",
+                 "--out", tmp_path / "e")
+    assert res.exit_code == 0, res.output
+    assert "rolling_time" in res.output
+    res = invoke("validate", "seed_experiment", "--observables", "rolling_time", "--size", "small",
+                 "--out", tmp_path / "v")
+    assert res.exit_code == 0, res.output
+    report = json.loads((tmp_path / "v" / "validation.json").read_text())
+    assert (tmp_path / "v" / "validation.md").exists()
+    obs = report["observables"]["rolling_time"]
+    assert obs["predicted"] < 0.5 * obs["measured"]  # the paper's mu_r = 0.001 rolls far too fast
+    bad = invoke("validate", "no_such_set", "--out", tmp_path / "x")
+    assert bad.exit_code == 2
