@@ -76,7 +76,7 @@ for _pair in _PAIRS + ("all",):
                                                         "seed bar stops rolling above it)")
     PARAMETERS[f"{_pair}.restitution"] = Parameter(0.1, 0.95, "linear", "normal restitution e")
     PARAMETERS[f"{_pair}.cohesion"] = Parameter(0.0, 2e5, "linear", "SJKR cohesion energy density k_c [J/m³]")
-PARAMETERS["particles.size_spread"] = Parameter(0.0, 0.3, "linear", "radii uniform in r (1 ± spread)")
+PARAMETERS["particles.size_spread"] = Parameter(0.0, 0.2, "linear", "radii uniform in r (1 ± spread)")
 PARAMETERS["apparatus.outlet_delta_mm"] = Parameter(-3.0, 1.5, "linear",
                                                     "effective outlet width − nominal [mm] (lip roughness)")
 

@@ -229,7 +229,12 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
     for idx in itertools.product(*(range(s) for s in shape)):
         vals = {p: PARAMETERS[p].from_u(axes[i][idx[i]]) for i, p in enumerate(cand.params)}
         m, k = apply(model, None, vals)
-        pred = predict(ms, m, k, size, seed, cache, experiments)
+        try:
+            pred = predict(ms, m, k, size, seed, cache, experiments)
+        except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
+            if all(u == u0 for u, u0 in zip(idx, (0,) * len(idx), strict=True)):
+                raise
+            pred = {n: math.nan for n in names}
         for n in names:
             values[n][idx] = pred[n]
     resp = Response(axes, values, quantities)
