@@ -31,6 +31,8 @@ from taichi_dem.wallset import WallSet
 DT_SAFETY = 0.2
 #: largest accepted time step as a fraction of the Rayleigh time
 DT_LIMIT = 0.5
+#: neighbour lists are rebuilt when a particle would get within this fraction of skin/2
+REBUILD_MARGIN = 1e-3
 #: capacity up to which execution="auto" runs single-threaded multi-step launches
 SERIAL_CAPACITY = 1000
 
@@ -575,8 +577,11 @@ class Simulation:
         n = self.particles.high
         dt = self.dt
         half = 0.5 * self.grid.skin
+        # rebuild a little before skin/2 is reached: the predicted next drift and the real one
+        # differ by rounding, which must never push a particle past skin/2 unnoticed
+        trigger = half * (1.0 - REBUILD_MARGIN)
         if self.serial:
-            done = int(self._steps_serial(n, self.grid.cur, dt, self.time, nsteps, half, 0))
+            done = int(self._steps_serial(n, self.grid.cur, dt, self.time, nsteps, trigger, 0))
         else:
             self._step_parallel(n, self.grid.cur, dt, self.time + dt, 0)
             done = 1
@@ -588,7 +593,7 @@ class Simulation:
                 f"a particle moved {d_now:.3g} m since the last neighbour build, more than skin/2 = "
                 f"{half:.3g} m within one step (t = {self.time:.6g} s); raise skin or lower dt"
             )
-        if d_next > half:
+        if d_next > trigger:
             self._build()
         return done
 
