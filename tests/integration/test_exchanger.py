@@ -97,7 +97,7 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert s["status"] == "ok"
     assert s["fill"]["particles"] > 300  # the paper's way: injected at the top with the outlet closed
     vtus = sorted((tmp_path / "p" / "vtk").glob("*.vtu"))
-    assert len(vtus) == 2
+    assert len(vtus) >= 2  # every 0.2 s of fill (plus its top-up) and discharge
     m = meshio.read(vtus[-1])
     assert {"velocity", "radius", "tag"} <= set(m.point_data) and len(m.points) > 300
     frames = iio.imread(tmp_path / "p" / "flow.gif", index=None)
