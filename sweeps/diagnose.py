@@ -69,16 +69,37 @@ from sweeps.validate import EvalCache, as_set, compare, predict
 
 @dataclass(frozen=True)
 class Candidate:
-    """A candidate missing effect: the parameters that switch it on and the physics it stands for."""
+    """A candidate missing effect: the parameters that switch it on and the physics it stands for.
+
+    ``acts_on(experiment, setup) -> bool`` says which runs the effect can change at all (physics, not
+    fitting: glass friction cannot change an experiment without glass). The other runs keep the baseline
+    prediction and cost no simulation; a candidate that acts on no run of a set is not tried.
+    """
 
     name: str
     params: tuple[str, ...]
     doc: str
+    acts_on: object = None
+
+    def acts(self, experiment: str, setup: dict) -> bool:
+        return True if self.acts_on is None else bool(self.acts_on(experiment, setup))
+
+
+def _has_glass(experiment: str, setup: dict) -> bool:
+    """Runs with a glass surface: the exchanger's front wall, a glass beaker, bar or pot."""
+    return (experiment == "discharge"
+            or (experiment == "beaker" and setup.get("beaker_material", "glass") == "glass")
+            or (experiment == "rolling" and setup.get("bar_material", "steel") == "glass")
+            or (experiment == "repose" and setup.get("pot_material", "steel") == "glass"))
+
+
+def _has_outlet(experiment: str, setup: dict) -> bool:
+    return experiment == "discharge"
 
 
 #: the candidate causes, by name
 CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
-    Candidate("glass_wall_friction", ("particle_glass.friction",),
+    Candidate("glass_wall_friction", ("particle_glass.friction",), acts_on=_has_glass, doc=
               "Sliding friction at the glass front wall differs from the bulk's (scratched / charged glass): "
               "slows the wall layer the camera sees relative to the bulk and lowers the flow."),
     Candidate("rolling_resistance", ("all.rolling_friction",),
@@ -90,7 +111,7 @@ CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
     Candidate("cohesion", ("all.cohesion",),
               "Cohesion (moisture, electrostatics; SJKR k_c π R* δ) at particle-particle and particle-wall "
               "contacts: lowers the flow, loosens packing, adds normal load in rolling."),
-    Candidate("outlet_width", ("apparatus.outlet_delta_mm",),
+    Candidate("outlet_width", ("apparatus.outlet_delta_mm",), acts_on=_has_outlet, doc=
               "Effective outlet width ≠ nominal (burrs / roughness at the lips, a misread gap): scales the "
               "flow rate and all velocities together, nothing else."),
 )}
@@ -216,6 +237,15 @@ def _errors(resp: Response, meas: dict, names: list[str], u: np.ndarray) -> np.n
         return np.full(k, np.nan)
 
 
+def acted_names(cand: Candidate, ms) -> list[str]:
+    """Observables of runs the candidate's physics can change (see :class:`Candidate`)."""
+    out = []
+    for exp, setup in ms.runs():
+        if cand.acts(exp, setup):
+            out += [r["name"] for r in setup["observables"]]
+    return out
+
+
 def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed: int, cache: EvalCache,
                        experiments, n_points: int, meas: dict, penalty: float = PENALTY,
                        off: list[str] | None = None) -> dict:
@@ -226,15 +256,18 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
     shape = tuple(len(a) for a in axes)
     values = {n: np.zeros(shape) for n in names}
     misses0 = cache.misses
+    acted = acted_names(cand, ms)
+    fixed = [n for n in names if n not in acted]
+    base = predict(ms, model, None, size, seed, cache, experiments, names=fixed) if fixed else {}
     for idx in itertools.product(*(range(s) for s in shape)):
         vals = {p: PARAMETERS[p].from_u(axes[i][idx[i]]) for i, p in enumerate(cand.params)}
         m, k = apply(model, None, vals)
         try:
-            pred = predict(ms, m, k, size, seed, cache, experiments)
+            pred = dict(base, **predict(ms, m, k, size, seed, cache, experiments, names=acted))
         except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
             if all(u == u0 for u, u0 in zip(idx, (0,) * len(idx), strict=True)):
                 raise
-            pred = {n: math.nan for n in names}
+            pred = dict(base, **{n: math.nan for n in acted})
         for n in names:
             values[n][idx] = pred[n]
     resp = Response(axes, values, quantities)
@@ -324,7 +357,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                                     f"{p95:.3g}: the baseline is consistent with the data"}
     else:
         res = [evaluate_candidate(c, ms, model, size, seed, cache, experiments, budget_per_candidate, meas,
-                                  penalty, off) for c in cands]
+                                  penalty, off) for c in cands if acted_names(c, ms)]
         res.sort(key=lambda r: r["score"])
         out["candidates"] = res
         best = res[0] if res else None

@@ -22,6 +22,9 @@ from sweeps.calibrate import apply
 from sweeps.diagnose import diagnose
 from sweeps.validate import EvalCache, validate
 
+# ~6.5 min: the default run has the smaller version in test_hidden_effects_fast.py
+pytestmark = pytest.mark.slow
+
 BASE = {}  # the baseline model: ModelConfig defaults (μs 0.268, μr 0.001, no cohesion)
 
 ROLL = [{"name": f"t_roll_{k}", "quantity": "rolling_time", "unit": "s", "experiment": "rolling",
