@@ -366,7 +366,7 @@ class ExchangerRun:
         a = s["active"]
         t = self.sim.time
         gen = self.st.generation
-        if self._prev is not None:
+        if self._prev is not None and t > self._prev[0]:
             t_prev, pos_prev, gen_prev, act_prev = self._prev
             both = a & act_prev & (gen == gen_prev)
             v = (s["position"] - pos_prev) / (t - t_prev)
