@@ -20,9 +20,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from pathlib import Path
-
 import tomllib
+from pathlib import Path
 
 
 def load_model(path: str | None) -> dict:

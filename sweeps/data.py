@@ -66,12 +66,11 @@ Errors: every problem raises :class:`DataError` (a ``ValueError``) naming the fi
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-
-import tomllib
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "assets" / "data"
 

@@ -38,11 +38,10 @@ Example (every key optional; these are the defaults)::
 """
 
 import dataclasses
+import tomllib
 import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-
-import tomllib
 
 from taichi_dem.errors import ConfigError
 

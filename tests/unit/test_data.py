@@ -3,10 +3,10 @@ error names the offending key (sweeps/data.py)."""
 
 import copy
 import math
+import tomllib
 
 import numpy as np
 import pytest
-import tomllib
 
 from sweeps.data import DATA_DIR, EXPERIMENT_NAMES, DataError, load_measurements, measurement_set_from_dict
 
