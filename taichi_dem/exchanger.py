@@ -222,8 +222,13 @@ class ExchangerRun:
         if n <= 0:
             return 0
         g, rm = self.g, self.r_max
-        z_lo, z_hi = g.height - 6 * rm, g.height - rm
         s = self.sim.state()
+        z = s["position"][s["active"], 2]
+        # the slab reaches down to the bed's surface when the bed has sunk below the top layer, so
+        # recycling refills the bed instead of finding the top layer full and the holes below it unreachable
+        top = z[z > g.height - 20 * rm]
+        z_surf = float(np.percentile(top, 90)) if len(top) > 20 else g.height - 20 * rm
+        z_lo, z_hi = min(g.height - 6 * rm, z_surf - 2 * rm), g.height - rm
         a = s["active"] & (s["position"][:, 2] > z_lo - 2 * rm)
         existing = s["position"][a]
         cell = 2 * rm
