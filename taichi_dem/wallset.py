@@ -76,6 +76,16 @@ class WallSet:
 
     # -- contact geometry: (overlap δ, unit normal from particle centre to the wall) -----
     @ti.func
+    def _from_point(self, d, r, delta, nvec):
+        """Contact with the nearest solid point at offset d = centre − point: δ = r − |d|, normal −d/|d|
+        (unchanged if the centre is on the point)."""
+        dist = d.norm()
+        if dist > 0.0:
+            delta = r - dist
+            nvec = -d / dist
+        return delta, nvec
+
+    @ti.func
     def _rect_gap(self, rel, r, normal, u, v, hu, hv):
         # One-sided rectangle: face contact over it, rim contact from the front outside it.
         h = rel.dot(normal)
@@ -87,11 +97,7 @@ class WallSet:
             if h > -r:
                 delta = r - h
         elif h >= 0.0:
-            d = rel - cu * u - cv * v
-            dist = d.norm()
-            if dist > 0.0:
-                delta = r - dist
-                nvec = -d / dist
+            delta, nvec = self._from_point(rel - cu * u - cv * v, r, delta, nvec)
         return delta, nvec
 
     @ti.func
@@ -129,11 +135,7 @@ class WallSet:
                     q += radial * (big_r / s)
                 else:
                     q += radial
-                d = rel - q
-                dist = d.norm()
-                if dist > 0.0:
-                    delta = r - dist
-                    nvec = -d / dist
+                delta, nvec = self._from_point(rel - q, r, delta, nvec)
         else:
             if ti.abs(t) <= hl and s > 0.0:
                 delta = r - (big_r - s)
@@ -167,11 +169,7 @@ class WallSet:
                     qu = hw if pu >= 0.0 else -hw
                 else:
                     qv = hl if pv >= 0.0 else -hl
-                d = rel - (qu * u + qv * v + ti.min(h, 0.0) * n)
-                dist = d.norm()
-                if dist > 0.0:
-                    delta = r - dist
-                    nvec = -d / dist
+                delta, nvec = self._from_point(rel - (qu * u + qv * v + ti.min(h, 0.0) * n), r, delta, nvec)
         return delta, nvec
 
     @ti.func
