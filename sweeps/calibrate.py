@@ -77,7 +77,7 @@ for _pair in _PAIRS + ("all",):
     PARAMETERS[f"{_pair}.restitution"] = Parameter(0.1, 0.95, "linear", "normal restitution e")
     PARAMETERS[f"{_pair}.cohesion"] = Parameter(0.0, 2e5, "linear", "SJKR cohesion energy density k_c [J/m³]")
 PARAMETERS["particles.size_spread"] = Parameter(0.0, 0.2, "linear", "radii uniform in r (1 ± spread)")
-PARAMETERS["apparatus.outlet_delta_mm"] = Parameter(-3.0, 1.5, "linear",
+PARAMETERS["apparatus.outlet_delta_mm"] = Parameter(-3.0, 3.0, "linear",
                                                     "effective outlet width − nominal [mm] (lip roughness)")
 
 

@@ -3,15 +3,19 @@
 Procedure
 ---------
 1. **Baseline.** Predict every observable with the given model (:func:`sweeps.validate.predict`):
-   z_i = (p_i − m_i)/σ_i, χ²₀ = Σ z_i². Observables with |z_i| > 2 are *off*. If none is off and χ²₀ is
-   consistent with n degrees of freedom — χ²₀ ≤ the 95 % quantile of the χ²(n) distribution — the answer is
-   ``"no cause needed"`` and no candidate is fitted.
+   z_i = (p_i − m_i)/σ_i with σ_i² = σ_meas,i² + σ_pred,i² (σ_pred: the simulation's own statistical error,
+   e.g. the batch-mean error of a discharge; at the grid points below, interpolated like the response),
+   χ²₀ = Σ z_i². Observables with |z_i| > 2 are listed as *off*. The baseline is *acceptable* — answer
+   ``"no cause needed"``, no candidate fitted — when χ²₀ ≤ the 95 % quantile of χ²(n) and max |z_i| ≤ the
+   Šidák 5 % bound for n observables (Φ⁻¹(½ + ½·0.95^(1/n)): 2.57 for n = 5). (A plain "any |z| > 2" rule
+   would flag a third of all correct models with seven observables.)
 2. **Candidates** (:data:`CANDIDATES`). Each candidate's response is evaluated ONCE on a small grid of its
    parameter(s) (``budget_per_candidate`` points: the baseline value plus points spanning the declared bounds
-   in the parameter's scale; a tensor grid for several parameters), every observable at every grid point. The
-   response between grid points is piecewise-linear in the parameter's scale u, per observable (a rolling time
-   is interpolated as 1/t², which is linear in μr: a ∝ sin θ − √2 μr cos θ). All fits below use this
-   interpolant and cost no further DEM runs.
+   in the parameter's scale, see :func:`candidate_grid`; a tensor grid for several parameters), every
+   observable at every grid point. The response between grid points is piecewise-linear in the parameter's
+   scale u, per observable (a rolling time is interpolated as 1/t², which is linear in μr:
+   a ∝ sin θ − √2 μr cos θ; a mass flow or a velocity as x^(2/3), which is linear in the outlet width by
+   Beverloo's slot law). All fits below use this interpolant and cost no further DEM runs.
 
    *Leave-one-out over observables:* for each observable j, the parameters are fitted (min Σ_{i≠j} z_i², a
    dense scan of u then Nelder–Mead, with a 1e-6 pull to the baseline so a flat response stays there) and
@@ -21,7 +25,8 @@ Procedure
        score = Σ_j z_j,held-out² + 2 · n_params          (baseline: Σ_j z_j² + 0)
 
    The candidate is also fitted on all observables (value ± err from the curvature of the interpolated χ²,
-   Δχ² = 1: cov(u) = 2 H⁻¹) and is *consistent* when every off observable has |z| ≤ 2 at that fit.
+   Δχ² = 1: cov(u) = 2 H⁻¹) and is *consistent* when its residuals at that fit are acceptable in the sense
+   of step 1 with n − n_params degrees of freedom.
 3. **Cause** = the best-scoring candidate if its score is below the baseline's score (its held-out Σz² beats
    the baseline's by more than its penalty) and it is consistent; else ``"none explains the residuals"``.
 4. **Gain**: z and relative error per observable before (baseline) and after (the cause's full fit,
@@ -33,9 +38,10 @@ Evaluations are cached by (experiment, setup, model, size, seed) (:class:`sweeps
 JSON schema of :func:`diagnose` (all numbers SI unless a key says ``_unit``)::
 
     {"set": str, "size": str, "seed": int, "model": {...}, "penalty_per_parameter": 2.0,
-     "baseline": {"observables": {name: {"measured", "uncertainty", "predicted", "z", "relative_error",
+     "baseline": {"observables": {name: {"measured", "uncertainty", "predicted", "predicted_err", "z",
+                                         "relative_error",
                                          "unit", "si_unit"}},
-                  "chi2": float, "n": int, "chi2_per_n": float, "chi2_p95": float,
+                  "chi2": float, "n": int, "chi2_per_n": float, "chi2_p95": float, "z_max95": float,
                   "off": [names with |z| > 2], "heldout_error": mean z², "score": Σ z²},
      "candidates": [{"name", "doc", "n_params", "parameters": {param: {"value", "err"}},
                      "heldout_error_before", "heldout_error_after", "heldout_z": {name: z},
@@ -120,18 +126,28 @@ PENALTY = 2.0  # per fitted parameter, on the summed held-out z² (AIC-like)
 Z_OFF = 2.0
 
 
+#: quantities interpolated as x^(2/3): Beverloo's slot law W ∝ (outlet − k d) makes Q^(2/3) (and the
+#: velocities, ∝ Q) linear in the outlet width
+_BEVERLOO = ("mass_flow", "velocity")
+
+
 def _to_y(quantity: str, x: np.ndarray) -> np.ndarray:
-    """Interpolation variable: rolling times as 1/t² (∝ acceleration, linear in μr; t = inf -> 0)."""
+    """Interpolation variable: rolling times as 1/t² (∝ acceleration, linear in μr; t = inf -> 0); flows and
+    velocities as sign(x)|x|^(2/3) (linear in the outlet width by Beverloo); others as they are."""
     x = np.asarray(x, float)
     if quantity == "rolling_time":
         with np.errstate(divide="ignore"):
             return np.where(np.isfinite(x) & (x > 0), 1.0 / np.where(x > 0, x, 1.0) ** 2, 0.0)
+    if quantity in _BEVERLOO:
+        return np.sign(x) * np.abs(x) ** (2.0 / 3.0)
     return x
 
 
 def _from_y(quantity: str, y):
     if quantity == "rolling_time":
         return 1.0 / math.sqrt(y) if y > 0 else math.inf
+    if quantity in _BEVERLOO:
+        return math.copysign(abs(y) ** 1.5, y)
     return float(y)
 
 
@@ -139,14 +155,30 @@ def chi2_p95(n: int) -> float:
     """95 % quantile of χ²(n)."""
     from scipy.stats import chi2
 
-    return float(chi2.ppf(0.95, n))
+    return float(chi2.ppf(0.95, max(int(n), 1)))
+
+
+def z_max95(n: int) -> float:
+    """|z| that one of n independent standard normals exceeds with probability 5 % (Šidák)."""
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + 0.5 * 0.95 ** (1.0 / max(int(n), 1))))
+
+
+def acceptable(z: dict[str, float], dof: int) -> bool:
+    """Residuals consistent with noise: Σz² ≤ χ²₉₅(dof) and max |z| ≤ :func:`z_max95` (n = len(z))."""
+    chi2 = sum(v * v for v in z.values())
+    return chi2 <= chi2_p95(dof) and max((abs(v) for v in z.values()), default=0.0) <= z_max95(len(z))
 
 
 def candidate_grid(params: tuple[str, ...], model: dict | None, n_points: int) -> list[np.ndarray]:
     """Per-parameter grid in u (scale units): the baseline value plus points spanning the bounds.
 
-    With k parameters each axis gets max(2, round(n_points^(1/k))) points. One extra point is the bound
-    farther from the baseline; more are evenly spaced over [lo, hi] in u.
+    With k parameters each axis gets max(2, round(n_points^(1/k))) points. Two points: the baseline and the
+    bound farther from it. More: if the baseline lies inside the bounds (more than 10 % of the range from
+    both), the baseline plus points evenly spaced over [lo, hi] (both sides covered); if it sits at or near a
+    bound, points evenly spaced from the baseline to the far bound, so that no grid point is a near-copy of
+    the baseline (two runs that differ only by the simulation's chaos would read as a steep response).
     """
     k = len(params)
     per = max(2, int(round(n_points ** (1.0 / k))))
@@ -155,10 +187,13 @@ def candidate_grid(params: tuple[str, ...], model: dict | None, n_points: int) -
         d = PARAMETERS[p]
         lo, hi = d.to_u(d.lo), d.to_u(d.hi)
         u0 = d.to_u(d.clip(current_value(p, model)))
+        far = lo if abs(u0 - lo) > abs(hi - u0) else hi
         if per == 2:
-            pts = [u0, lo if abs(u0 - lo) > abs(hi - u0) else hi]
-        else:
+            pts = [u0, far]
+        elif min(u0 - lo, hi - u0) > 0.1 * (hi - lo):
             pts = [u0] + list(np.linspace(lo, hi, per - 1))
+        else:
+            pts = list(np.linspace(u0, far, per))
         pts = np.unique(np.round(pts, 12))
         axes.append(pts)
     return axes
@@ -183,10 +218,13 @@ class Response:
 
 
 def _z(pred: dict, meas: dict, names) -> dict[str, float]:
+    """z = (p − m)/sqrt(σ_meas² + σ_pred²), σ_pred = ``pred[name + ".err"]`` (0 if absent); 1e3 if p is not finite."""
     out = {}
     for n in names:
         p = pred[n]
         m, s = meas[n]
+        sp = pred.get(n + ".err", 0.0)
+        s = math.hypot(s, sp) if math.isfinite(sp) else s
         out[n] = (p - m) / s if math.isfinite(p) else 1e3
     return out
 
@@ -255,6 +293,7 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
     axes = candidate_grid(cand.params, model, n_points)
     shape = tuple(len(a) for a in axes)
     values = {n: np.zeros(shape) for n in names}
+    errs = {n + ".err": np.zeros(shape) for n in names}  # the simulation's own σ at each grid point
     misses0 = cache.misses
     acted = acted_names(cand, ms)
     fixed = [n for n in names if n not in acted]
@@ -265,12 +304,15 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
         try:
             pred = dict(base, **predict(ms, m, k, size, seed, cache, experiments, names=acted))
         except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
-            if all(u == u0 for u, u0 in zip(idx, (0,) * len(idx), strict=True)):
-                raise
+            if all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9, abs_tol=1e-12)
+                   for p in cand.params):
+                raise  # the baseline itself failed
             pred = dict(base, **{n: math.nan for n in acted})
         for n in names:
             values[n][idx] = pred[n]
-    resp = Response(axes, values, quantities)
+            e = float(pred.get(n + ".err", 0.0))
+            errs[n + ".err"][idx] = e if math.isfinite(e) else 0.0
+    resp = Response(axes, dict(values, **errs), dict(quantities, **{n: "err" for n in errs}))
     u0 = np.array([PARAMETERS[p].to_u(PARAMETERS[p].clip(current_value(p, model))) for p in cand.params])
     z_base = _z(resp(u0), meas, names)
     heldout = {}
@@ -287,7 +329,7 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
         x = d.from_u(u_all[i])
         params[p] = {"value": x, "err": float(sig[i] * (x * math.log(10) if d.scale == "log" else 1.0))}
     n = len(names)
-    consistent = all(abs(z_fit[o]) <= Z_OFF for o in (off or []))
+    consistent = acceptable(z_fit, n - len(cand.params))
     return {"name": cand.name, "doc": cand.doc, "n_params": len(cand.params), "parameters": params,
             "heldout_error_before": sum(z_base[j] ** 2 for j in names) / n,
             "heldout_error_after": sum(v * v for v in heldout.values()) / n,
@@ -338,23 +380,25 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         cands = [CANDIDATES[c] for c in candidates]
     names = ms.names()
     n = len(names)
-    meas = {o.name: (o.value_si, o.uncertainty_si) for o in ms.observables}
     pred0 = predict(ms, model, None, size, seed, cache, experiments)
     rows0 = compare(ms, pred0)
+    meas = {o.name: (o.value_si, o.uncertainty_si) for o in ms.observables}  # σ_pred comes with each prediction
     z0 = {k: r["z"] for k, r in rows0.items()}
     chi2 = float(sum(v * v for v in z0.values()))
     off = [k for k, v in z0.items() if abs(v) > Z_OFF]
-    p95 = chi2_p95(n)
-    baseline = {"observables": {k: {x: r[x] for x in ("measured", "uncertainty", "predicted", "z", "relative_error",
-                                                       "unit", "si_unit")} for k, r in rows0.items()},
-                "chi2": chi2, "n": n, "chi2_per_n": chi2 / n, "chi2_p95": p95, "off": off,
+    p95, zmax = chi2_p95(n), z_max95(n)
+    baseline = {"observables": {k: {x: r[x] for x in ("measured", "uncertainty", "predicted", "predicted_err", "z",
+                                                       "relative_error", "unit", "si_unit")}
+                                for k, r in rows0.items()},
+                "chi2": chi2, "n": n, "chi2_per_n": chi2 / n, "chi2_p95": p95, "z_max95": zmax, "off": off,
                 "heldout_error": chi2 / n, "score": chi2}
     out = {"set": ms.name, "size": size, "seed": int(seed), "model": dict(model or {}),
            "penalty_per_parameter": penalty, "baseline": baseline, "candidates": [], "gain": None}
-    if not off and chi2 <= p95:
+    if acceptable(z0, n):
         out["cause"] = {"name": None, "status": "no cause needed",
-                        "evidence": f"no observable has |z| > {Z_OFF:g} and χ² = {chi2:.3g} ≤ χ²₉₅({n}) = "
-                                    f"{p95:.3g}: the baseline is consistent with the data"}
+                        "evidence": f"χ² = {chi2:.3g} ≤ χ²₉₅({n}) = {p95:.3g} and max |z| = "
+                                    f"{max(abs(v) for v in z0.values()):.2f} ≤ {zmax:.2f} (5 % for {n} "
+                                    f"observables): the baseline is consistent with the data"}
     else:
         res = [evaluate_candidate(c, ms, model, size, seed, cache, experiments, budget_per_candidate, meas,
                                   penalty, off) for c in cands if acted_names(c, ms)]
@@ -367,7 +411,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
             out["cause"] = {"name": best["name"], "status": "cause found",
                             "evidence": f"held-out Σz² {chi2:.3g} -> {best['score'] - penalty * best['n_params']:.3g}"
                                         f" (+{penalty:g}/parameter: score {best['score']:.3g} < baseline {chi2:.3g})"
-                                        f"; off observables {off} consistent (|z| ≤ {Z_OFF:g}) at {pv}{runner}"}
+                                        f"; residuals consistent with noise at {pv}{runner}"}
             zf = best["z_fit"]
             pf = best["predicted_fit"]
             obs = {k: {"z_before": z0[k], "z_after": zf[k], "relative_before": rows0[k]["relative_error"],

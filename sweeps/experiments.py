@@ -464,7 +464,9 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
     model: its outlet is widened against clogging) whatever the apparatus, 0.3 s settling, 1.0 s discharge;
     for smoke tests only. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
 
-    Default names: ``mass_flow``, ``particles``, ``discharge_jammed``, ``v_{a..d}_{wall,bulk}``.
+    Default names: ``mass_flow``, ``particles``, ``discharge_jammed``, ``v_{a..d}_{wall,bulk}``. Requested
+    mass-flow and velocity observables (area or box) also get ``<name>.err``: the batch-mean standard error of the
+    steady window (the simulation's statistical uncertainty, σ_pred in :mod:`sweeps.validate`).
     """
     _check_size(size)
     from taichi_dem import runtime
@@ -516,8 +518,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
               "packing_fraction": float((summary.get("end") or {}).get("packing_fraction", math.nan))}
     areas = st.get("area_velocity_mm_s", {}) if ok else {}
 
-    def area_v(a, layer):
-        return 1e-3 * areas.get(a, {}).get(layer, {}).get("mean", math.nan)
+    def area_v(a, layer, key="mean"):
+        return 1e-3 * areas.get(a, {}).get(layer, {}).get(key, math.nan)
 
     if not reqs:
         out_d = {"mass_flow": values["mass_flow"], "particles": values["particle_count"],
@@ -534,11 +536,16 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
                 k_box += 1
                 rows = [rw[col] for rw in (runner.box_rows if runner else [])
                         if rw["phase"] == "discharge" and ok and rw["t_s"] >= st["start_s"] - 1e-9]
-                res[q["name"]] = 1e-3 * batch_mean(rows)[0] if rows else math.nan
+                bm = batch_mean(rows) if rows else (math.nan, math.nan, 0)
+                res[q["name"]] = 1e-3 * bm[0]
+                res[q["name"] + ".err"] = 1e-3 * bm[1] if math.isfinite(bm[1]) else 0.0
             else:
                 res[q["name"]] = area_v(q["area"], q["layer"])
+                res[q["name"] + ".err"] = area_v(q["area"], q["layer"], "stderr") if ok else 0.0
         elif q["quantity"] in values:
             res[q["name"]] = values[q["quantity"]]
+            if q["quantity"] == "mass_flow":
+                res[q["name"] + ".err"] = 1e-3 * st["mass_flow_gps"]["stderr"] if ok else 0.0
         else:
             raise ValueError(f"observable {q['name']!r}: discharge cannot predict a {q['quantity']}")
     return res
