@@ -76,11 +76,11 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, budget_per_candidate: int = 4, observables: list[str] | None = None,
-                 cache: str | None = None) -> str:
+                 cache: str | None = None, replicates: int = 1) -> str:
     from sweeps.diagnose import diagnose, markdown
 
     r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed,
-                 budget_per_candidate=budget_per_candidate, cache=cache)
+                 budget_per_candidate=budget_per_candidate, cache=cache, replicates=replicates)
     _write(out, "diagnosis", r, markdown(r))
     c = r["cause"]
     return f"{r['set']}: {c['name'] or c['status']} — {c['evidence']} ({r['runs']} runs, {r['elapsed_s']:.0f} s)"

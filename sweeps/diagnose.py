@@ -4,7 +4,8 @@ Procedure
 ---------
 1. **Baseline.** Predict every observable with the given model (:func:`sweeps.validate.predict`):
    z_i = (p_i − m_i)/σ_i with σ_i² = σ_meas,i² + σ_pred,i² (σ_pred: the simulation's own statistical error,
-   e.g. the batch-mean error of a discharge; at the grid points below, interpolated like the response),
+   e.g. the batch-mean error of a discharge; at the grid points below, interpolated like the response; with
+   ``replicates`` > 1 the baseline is the mean of that many seeds and their spread is σ_pred's floor),
    χ²₀ = Σ z_i². Observables with |z_i| > 2 are listed as *off*. The baseline is *acceptable* — answer
    ``"no cause needed"``, no candidate fitted — when χ²₀ ≤ the 95 % quantile of χ²(n) and max |z_i| ≤ the
    Šidák 5 % bound for n observables (Φ⁻¹(½ + ½·0.95^(1/n)): 2.57 for n = 5). (A plain "any |z| > 2" rule
@@ -37,7 +38,7 @@ Evaluations are cached by (experiment, setup, model, size, seed) (:class:`sweeps
 
 JSON schema of :func:`diagnose` (all numbers SI unless a key says ``_unit``)::
 
-    {"set": str, "size": str, "seed": int, "model": {...}, "penalty_per_parameter": 2.0,
+    {"set": str, "size": str, "seed": int, "replicates": int, "model": {...}, "penalty_per_parameter": 2.0,
      "baseline": {"observables": {name: {"measured", "uncertainty", "predicted", "predicted_err", "z",
                                          "relative_error",
                                          "unit", "si_unit"}},
@@ -286,8 +287,13 @@ def acted_names(cand: Candidate, ms) -> list[str]:
 
 def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed: int, cache: EvalCache,
                        experiments, n_points: int, meas: dict, penalty: float = PENALTY,
-                       off: list[str] | None = None) -> dict:
-    """Grid responses, leave-one-out held-out errors, full fit and score of one candidate (see module doc)."""
+                       off: list[str] | None = None, base_pred: dict | None = None,
+                       err_floor: dict | None = None) -> dict:
+    """Grid responses, leave-one-out held-out errors, full fit and score of one candidate (see module doc).
+
+    ``base_pred``: the baseline prediction to use at the baseline grid node (the replicate mean);
+    ``err_floor``: per observable, the least σ_pred of one run (the replicates' spread).
+    """
     names = ms.names()
     quantities = {o.name: o.quantity for o in ms.observables}
     axes = candidate_grid(cand.params, model, n_points)
@@ -304,14 +310,19 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
         try:
             pred = dict(base, **predict(ms, m, k, size, seed, cache, experiments, names=acted))
         except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
-            if all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9, abs_tol=1e-12)
-                   for p in cand.params):
+            if all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9,
+                                abs_tol=1e-12) for p in cand.params):
                 raise  # the baseline itself failed
             pred = dict(base, **{n: math.nan for n in acted})
+        at_base = all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9,
+                                   abs_tol=1e-12) for p in cand.params)
+        if at_base and base_pred is not None:
+            pred = base_pred
         for n in names:
             values[n][idx] = pred[n]
             e = float(pred.get(n + ".err", 0.0))
-            errs[n + ".err"][idx] = e if math.isfinite(e) else 0.0
+            e = e if math.isfinite(e) else 0.0
+            errs[n + ".err"][idx] = max(e, (err_floor or {}).get(n, 0.0))
     resp = Response(axes, dict(values, **errs), dict(quantities, **{n: "err" for n in errs}))
     u0 = np.array([PARAMETERS[p].to_u(PARAMETERS[p].clip(current_value(p, model))) for p in cand.params])
     z_base = _z(resp(u0), meas, names)
@@ -342,7 +353,7 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
 
 def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0, budget_per_candidate: int = 4,
              candidates: list[str] | dict | None = None, cache=None, experiments=None,
-             penalty: float = PENALTY) -> dict:
+             penalty: float = PENALTY, replicates: int = 1) -> dict:
     """Name the candidate effect that explains the residuals of ``model`` against ``mset`` (module doc).
 
     Parameters
@@ -354,6 +365,11 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         Passed to every experiment.
     budget_per_candidate : int
         Grid points (experiment evaluations) per candidate, the baseline value included.
+    replicates : int
+        Baseline runs with seeds ``seed … seed + replicates − 1``. With more than one, the baseline
+        prediction is their mean, and each observable's σ_pred of ONE run is at least the replicates' sample
+        standard deviation (realisation-to-realisation spread, e.g. of a fill, that a run's batch-mean error
+        does not see); the mean's own σ_pred is that over √replicates.
     candidates : list of names, dict of Candidate, or None
         Default: all of :data:`CANDIDATES`.
     cache : dict, directory or EvalCache, optional
@@ -381,6 +397,14 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     names = ms.names()
     n = len(names)
     pred0 = predict(ms, model, None, size, seed, cache, experiments)
+    floor: dict[str, float] = {}
+    if replicates > 1:
+        reps = [pred0] + [predict(ms, model, None, size, seed + r, cache, experiments) for r in range(1, replicates)]
+        for nm in names:
+            xs = np.array([p[nm] for p in reps], float)
+            floor[nm] = float(np.std(xs, ddof=1)) if np.all(np.isfinite(xs)) else 0.0
+            one = max(float(np.mean([p.get(nm + ".err", 0.0) for p in reps])), floor[nm])
+            pred0 = dict(pred0, **{nm: float(np.mean(xs)), nm + ".err": one / math.sqrt(replicates)})
     rows0 = compare(ms, pred0)
     meas = {o.name: (o.value_si, o.uncertainty_si) for o in ms.observables}  # σ_pred comes with each prediction
     z0 = {k: r["z"] for k, r in rows0.items()}
@@ -392,7 +416,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                                 for k, r in rows0.items()},
                 "chi2": chi2, "n": n, "chi2_per_n": chi2 / n, "chi2_p95": p95, "z_max95": zmax, "off": off,
                 "heldout_error": chi2 / n, "score": chi2}
-    out = {"set": ms.name, "size": size, "seed": int(seed), "model": dict(model or {}),
+    out = {"set": ms.name, "size": size, "seed": int(seed), "replicates": int(replicates), "model": dict(model or {}),
            "penalty_per_parameter": penalty, "baseline": baseline, "candidates": [], "gain": None}
     if acceptable(z0, n):
         out["cause"] = {"name": None, "status": "no cause needed",
@@ -401,7 +425,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                                     f"observables): the baseline is consistent with the data"}
     else:
         res = [evaluate_candidate(c, ms, model, size, seed, cache, experiments, budget_per_candidate, meas,
-                                  penalty, off) for c in cands if acted_names(c, ms)]
+                                  penalty, off, base_pred=pred0 if replicates > 1 else None, err_floor=floor)
+               for c in cands if acted_names(c, ms)]
         res.sort(key=lambda r: r["score"])
         out["candidates"] = res
         best = res[0] if res else None

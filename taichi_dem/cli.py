@@ -278,12 +278,15 @@ def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
 @app.command()
 def diagnose(data: Annotated[str, typer.Argument(help="Measurement set")], model: ModelOpt = None,
              observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
-             budget: Annotated[int, typer.Option("--budget", help="Model runs per candidate")] = 4):
+             budget: Annotated[int, typer.Option("--budget", help="Model runs per candidate")] = 4,
+             replicates: Annotated[int, typer.Option("--replicates", min=1,
+                                                     help="Baseline seeds (their spread floors σ_pred)")] = 1):
     """What the model gets wrong, which candidate extension explains it, and the gain."""
     from sweeps.commands import cmd_diagnose
 
     _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
-                  seed=seed or 0, budget_per_candidate=budget, observables=_names(observables))
+                  seed=seed or 0, budget_per_candidate=budget, observables=_names(observables),
+                  replicates=replicates)
 
 
 @app.command()

@@ -1,25 +1,31 @@
-"""Hidden effects, the default-run version: cheap observables, synthetic data FROM THE SIMULATOR.
+"""Hidden effects, the default-run version: synthetic data FROM THE SIMULATOR, three effects and a control.
 
 Each test switches one effect on inside the test, predicts the observables with the simulator, adds
-Gaussian noise at the stated uncertainties and hands only that measurement set (plus the baseline
-model) to :func:`sweeps.diagnose.diagnose`, which tries every candidate of its registry. Required:
-the named cause is the hidden effect and the held-out error goes down; the control (no effect) needs
-no cause.
+Gaussian noise at the stated uncertainties and hands only that measurement set (plus the baseline model)
+to :func:`sweeps.diagnose.diagnose`, which tries EVERY candidate of its registry. Required:
+the named cause is the hidden effect, its held-out error goes down and the overall RMS z goes down; the
+control (no effect) needs no cause.
 
-Observables (size "small"): the rolling times of one sphere on the steel angle-iron bar at 2.7° and
-4.0°. Only rolling resistance can explain a slower roll; glass friction and the outlet width act on no
-run here and are not tried, and cohesion and size spread are tried and must lose. The hidden value
-(μr 0.012) is off the candidates' 3-point grids, whose responses are computed once and shared through a
-module-scoped cache.
+Observables, size "small", and why each hidden effect has a signature:
+* rolling: the rolling times of one sphere on the steel angle-iron bar at 2.7° and 4.0° (deterministic).
+  Hidden rolling resistance μr 0.012 slows them; the other candidates barely act on one sphere.
+* slide: the same V of two plates in glass, 500 mm at 45° and 55°, where the sphere slides
+  (tan θ > 3.18 μ) with a = g (sin θ − √2 μ cos θ): an inclined-plane wall-friction test. Hidden glass
+  friction 0.15 (vs 0.268) shortens both; only glass friction acts on glass and not on the steel bar.
+* discharge: the mini rig (0.3 s settling, 1.0 s discharge): mass flow and the glass-wall and bulk
+  velocities in two boxes spanning the rig's width above and below the tubes, each with the run's
+  batch-mean error as σ_pred. Hidden outlet 2 mm wider than nominal raises the flow and every velocity
+  together (Beverloo).
+None of the hidden values is on the candidates' 3-point grids (baseline value and both bounds, or from a
+baseline at a bound to the far one), whose responses are computed once per set layout and shared through a
+module-scoped cache: 11 discharge runs and a few dozen single-sphere runs for diagnosis, 2 discharge runs for
+the data (control and outlet).
 
-This is the smaller version kept in the default run. The three-effect version (glass friction, outlet
-width, rolling resistance on the mini discharge) is test_hidden_effects.py (slow). A cheap three-effect
-design with rolling + repose in steel and glass pots + beaker packing was tried here and does NOT yet
-pass:
-* leave-one-out scoring cannot credit a parameter that only one observable constrains;
-* glass-pot repose did not respond to glass friction;
-* small-beaker packing moved less than 2σ for spread 0.15 and cohesion 1e5.
-See the closing note of the issue.
+Tried and NOT used, see the closing note of issue 4: glass friction through the mini discharge's wall/bulk
+velocities. Its signal (wall/bulk velocity ratio +12 % at μ 0.10) is real, but the flow LEVEL of a 1 s
+discharge of this 2,400-particle rig moves by ±7 % between realisations, common to all its observables, and
+treated as independent errors that noise let cohesion or size spread tie with glass friction.
+
 """
 
 import copy
@@ -32,30 +38,44 @@ from sweeps.diagnose import diagnose
 from sweeps.validate import EvalCache, validate
 
 BASE: dict = {}  # baseline model: ModelConfig defaults (μs 0.268, μr 0.001, no cohesion, monosized)
-OBS = [{"name": f"t_roll_{k}", "quantity": "rolling_time", "unit": "s", "experiment": "rolling",
-        "setup": {"bar_length_mm": 1319.0, "angle_deg": ang, "bar_material": "steel"}}
-       for k, ang in (("27", 2.7), ("40", 4.0))]
-SIGMA = {"rolling_time": ("rel", 0.015), "packing_fraction": ("abs", 0.003), "repose_angle": ("abs", 0.5)}
+# The data and the diagnosis use the same fill seed. Two fills of the 2,400-particle mini rig differ by more
+# than their batch-mean errors (seeds 0 and 1: 55.7 ± 3.4 vs 66.2 ± 3.7 g/s), a realisation-to-realisation
+# spread that σ_pred does not carry; the same fill isolates the hidden effect (the runs still diverge by chaos).
+GEN_SEED = DIAG_SEED = 0
+ROLL = [{"name": f"t_roll_{k}", "quantity": "rolling_time", "unit": "s", "experiment": "rolling",
+         "setup": {"bar_length_mm": 1319.0, "angle_deg": ang, "bar_material": "steel"}}
+        for k, ang in (("27", 2.7), ("40", 4.0))]
+# the same V of two plates, of glass and steep: the sphere slides (tan θ > 3.18 μ), a = g (sin θ − √2 μ cos θ)
+SLIDE = [{"name": f"t_slide_{ang}", "quantity": "rolling_time", "unit": "s", "experiment": "rolling",
+          "setup": {"bar_length_mm": 500.0, "angle_deg": float(ang), "bar_material": "glass"}} for ang in (45, 55)]
+# velocity boxes over the whole rig width, above and below the tube row (x, z in mm; tubes at z 80-98)
+BOX = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
+DIS = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
+        "setup": {"discharge_s": 1.0}}] + [
+    {"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
+     "setup": {"discharge_s": 1.0, "x_mm": x, "z_mm": z, "layer": lay}}
+    for b, (x, z) in BOX.items() for lay in ("wall", "bulk")]
+REL_SIGMA = {"rolling_time": 0.015, "mass_flow": 0.02, "velocity": 0.025}  # "measurement" noise
 
 
-def synthetic(hidden: dict, seed: int, gen_cache) -> dict:
+def synthetic(observables, hidden: dict, seed: int, gen_cache) -> dict:
+    """A measurement-set dict from the simulator with ``hidden`` on, noisy at the stated σ."""
     d = {"set": {"name": f"synthetic_{'_'.join(hidden) or 'control'}", "kind": "simulation"},
          "apparatus": {"geometry": "mini"}, "particles": {"diameter_mm": 4.0},
-         "observable": [dict(copy.deepcopy(o), value=1.0, uncertainty=1.0) for o in OBS]}
+         "observable": [dict(copy.deepcopy(o), value=1.0, uncertainty=1.0) for o in observables]}
     m, k = apply(BASE, None, hidden)
-    pred = validate(d, m, size="small", knobs=k, cache=gen_cache)["observables"]
+    pred = validate(d, m, size="small", seed=GEN_SEED, knobs=k, cache=gen_cache)["observables"]
     rng = np.random.default_rng(seed)
     for o in d["observable"]:
         p = pred[o["name"]]["predicted_unit"]
-        kind, s = SIGMA[o["quantity"]]
-        o["uncertainty"] = s * abs(p) if kind == "rel" else s
+        o["uncertainty"] = REL_SIGMA[o["quantity"]] * abs(p)
         o["value"] = p + o["uncertainty"] * rng.normal()
     return d
 
 
 @pytest.fixture(scope="module")
 def cache():
-    return EvalCache({})
+    return EvalCache({})  # the candidates' grid responses, shared by all diagnoses
 
 
 @pytest.fixture(scope="module")
@@ -63,24 +83,38 @@ def gen_cache():
     return EvalCache({})  # the data generation's own runs, never seen by diagnose
 
 
-def run(hidden, seed, cache, gen_cache):
-    return diagnose(synthetic(hidden, seed, gen_cache), BASE, size="small", budget_per_candidate=3, cache=cache)
+def run(observables, hidden, seed, cache, gen_cache):
+    return diagnose(synthetic(observables, hidden, seed, gen_cache), BASE, size="small", seed=DIAG_SEED,
+                    budget_per_candidate=3, cache=cache)
 
 
 def check(r, name):
-    assert r["cause"]["name"] == name, (r["cause"], [(c["name"], round(c["score"], 2)) for c in r["candidates"]],
-                                        r["baseline"]["observables"])
+    table = [(c["name"], round(c["score"], 2), c["consistent"]) for c in r["candidates"]]
+    assert r["cause"]["name"] == name, (r["cause"], table, r["baseline"]["observables"])
     best = r["candidates"][0]
-    assert best["heldout_error_after"] < best["heldout_error_before"]
+    assert best["heldout_error_after"] < best["heldout_error_before"], table  # positive held-out gain
     assert r["gain"]["rms_z_after"] < r["gain"]["rms_z_before"]
+    assert r["gain"]["heldout_rms_after"] < r["gain"]["heldout_rms_before"]
 
 
 def test_control_needs_no_cause(cache, gen_cache):
-    r = run({}, 20, cache, gen_cache)
+    r = run(ROLL + DIS, {}, 20, cache, gen_cache)
     assert r["cause"]["status"] == "no cause needed", r["baseline"]
 
 
 def test_hidden_rolling_resistance(cache, gen_cache):
-    r = run({"all.rolling_friction": 0.012}, 21, cache, gen_cache)
+    r = run(ROLL, {"all.rolling_friction": 0.012}, 21, cache, gen_cache)
     check(r, "rolling_resistance")
     assert r["candidates"][0]["parameters"]["all.rolling_friction"]["value"] == pytest.approx(0.012, abs=0.004)
+
+
+def test_hidden_glass_wall_friction(cache, gen_cache):
+    r = run(ROLL + SLIDE, {"particle_glass.friction": 0.15}, 22, cache, gen_cache)
+    check(r, "glass_wall_friction")
+    assert r["candidates"][0]["parameters"]["particle_glass.friction"]["value"] == pytest.approx(0.15, abs=0.03)
+
+
+def test_hidden_outlet_width(cache, gen_cache):
+    r = run(DIS, {"apparatus.outlet_delta_mm": 2.0}, 23, cache, gen_cache)
+    check(r, "outlet_width")
+    assert r["candidates"][0]["parameters"]["apparatus.outlet_delta_mm"]["value"] == pytest.approx(2.0, abs=1.0)

@@ -140,3 +140,28 @@ def test_calibrate_one_and_two_parameters():
     assert r["evaluations"] <= 60
     assert r["values"]["apparatus.outlet_delta_mm"]["value"] == pytest.approx(-1.0, abs=0.1)
     assert r["values"]["particle_glass.friction"]["value"] == pytest.approx(0.6, abs=0.05)
+
+
+def test_replicates_floor_sigma_with_realisation_spread():
+    # a fake discharge whose flow LEVEL depends on the seed (±5 %) while it reports a tiny batch error: one
+    # realisation against data from another looks "off"; three replicates see the spread and need no cause
+    def noisy(model, setup, size="full", seed=0):
+        out = fake_discharge(model, setup, size, seed)
+        level = 1 + 0.05 * np.random.default_rng(100 + seed).normal()
+        return dict({k: v * level for k, v in out.items()}, **{k + ".err": 1e-4 * abs(v) for k, v in out.items()})
+
+    fakes = dict(FAKE, discharge=noisy)
+    d = {"set": {"name": "reps"}, "apparatus": {"geometry": "mini"}, "particles": {"diameter_mm": 4.0},
+         "observable": [dict(o, setup=dict(o["setup"])) for o in OBS[:5]]}
+    truth = validate(d, {}, seed=7, experiments=fakes)["observables"]  # "data": another realisation
+    for o in d["observable"]:
+        o["value"], o["uncertainty"] = truth[o["name"]]["predicted"], 0.005 * abs(truth[o["name"]]["predicted"])
+    one = diagnose(d, {}, experiments=fakes, candidates=["outlet_width"])
+    three = diagnose(d, {}, experiments=fakes, candidates=["outlet_width"], replicates=3)
+    assert one["cause"]["status"] != "no cause needed"
+    assert three["cause"]["status"] == "no cause needed", three["baseline"]
+    assert three["replicates"] == 3 and three["runs"] == 3
+    b = three["baseline"]["observables"]["mass_flow"]
+    levels = [1 + 0.05 * np.random.default_rng(100 + s).normal() for s in range(3)]
+    assert b["predicted"] == pytest.approx(0.1 * np.mean(levels), rel=1e-12)
+    assert b["predicted_err"] == pytest.approx(0.1 * np.std(levels, ddof=1) / math.sqrt(3), rel=1e-9)
