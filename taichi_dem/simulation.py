@@ -427,21 +427,20 @@ class Simulation:
     def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32):
         # three parallel loops = three launches inside one kernel call; forces_only=1 evaluates
         # the forces of the current state with zero history increment (run set-up)
-        if forces_only == 0:
-            for i in range(n):
-                if self.particles.active[i] == 1:
-                    self._kick_drift_i(i, dt)
+        # every loop at the kernel's top level: a loop inside an `if` would run serially
+        for i in range(n):
+            if forces_only == 0 and self.particles.active[i] == 1:
+                self._kick_drift_i(i, dt)
         for i in range(n):
             if self.particles.active[i] == 1:
                 self._forces_i(i, L, dt * (1 - forces_only))
         self.disp[0] = 0.0
         self.disp[1] = 0.0
-        if forces_only == 0:
-            for i in range(n):
-                if self.particles.active[i] == 1:
-                    d_now, d_next = self._kick_end_i(i, dt, t_now)
-                    ti.atomic_max(self.disp[0], d_now)
-                    ti.atomic_max(self.disp[1], d_next)
+        for i in range(n):
+            if forces_only == 0 and self.particles.active[i] == 1:
+                d_now, d_next = self._kick_end_i(i, dt, t_now)
+                ti.atomic_max(self.disp[0], d_now)
+                ti.atomic_max(self.disp[1], d_next)
 
     @ti.kernel
     def _steps_serial(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
