@@ -40,7 +40,7 @@ def _timed(fn, reps):
 
 
 def _phase_times(sim, reps=20) -> dict:
-    n, L, dt = sim.particles.high, sim.grid.cur, sim.dt
+    n, L, dt = sim.particles.high, sim.grid.pool, sim.dt
     step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0), reps) if not sim.serial else float("nan")
     forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1), reps) if not sim.serial else float("nan")
     walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
@@ -159,7 +159,7 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra
         "particle_steps_per_s": n_mean * steps / timed,
         "contacts_per_step": sim.contact_count(),
         "bytes_per_particle": sim.memory_bytes_per_particle(),
-        "neighbor_slots": sim.grid.cur.k,
+        "pair_entries": sim.grid.pool.cap,
         "compile_warmup_s": compile_s,
         "arch": runtime.actual_arch(),
         "precision": sim.precision,

@@ -1,19 +1,26 @@
-"""Dense uniform grid and Verlet neighbour lists with per-contact history.
+"""Dense uniform grid and Verlet neighbour lists with per-contact history, each pair stored once.
 
 Build (every time a particle has moved more than half the skin since the last build):
 
 1. bounding box of the active particles; cells of size ≥ 2 r_max + skin (enlarged only if the
    box would need more cells than the budget, which keeps a sparse cloud cheap and stays exact);
 2. counting sort: count per cell, serial prefix sum, scatter of particle ids;
-3. for each particle, the 27 surrounding cells give every j ≠ i with |x_i − x_j| < r_i + r_j + skin.
-   The list is *full* (each pair appears for both partners) and sorted by j, so each particle
-   sums its own forces in a fixed order: results do not depend on thread scheduling, and no
-   atomics are needed in the force loop;
-4. history (tangential spring, rolling spring) is carried from the old list by partner id,
-   except for particles added since (``fresh``), whose pairs start from zero.
+3. the history of every contact that holds one (nonzero spring) is set aside in a *stash*;
+4. each particle i gets a row in one pool (CSR: ``start[i] .. start[i+1]``): first the walls
+   within the skin (key ``wid − WALL_KEY``, negative), then every j > i with
+   |x_i − x_j| < r_i + r_j + skin, sorted by j; each entry holds the tangential spring ft and
+   the rolling spring mr *as felt by i* (the partner feels exactly −ft, −mr). History comes back
+   from the stash by key, except for pairs with a particle added since (``fresh``);
+5. a *mirror* row per particle j lists the pool entries (and their owners i < j) where j is the
+   partner, sorted by owner.
 
-Buffers: a particle with more than ``max_neighbors`` neighbours makes the lists grow
-(reallocated, history kept); the cell arrays grow when the box needs more cells.
+The force pass reads a pair from both sides (i from its own row, j through its mirror row, with
+the history negated) and sums each particle's contacts in the order walls, partners j < i,
+partners j > i: fixed, so results do not depend on thread scheduling, and no atomics are needed.
+
+Buffers: the pool and the stash grow (reallocated) when a build needs more entries; nothing is
+lost because the stash is filled before the pool is rewritten. The cell arrays grow when the box
+needs more cells.
 """
 
 
@@ -22,41 +29,78 @@ import math
 import numpy as np
 import taichi as ti
 
+#: pool keys of wall entries are wid − WALL_KEY (negative, in wall-id order before any partner)
+WALL_KEY = 64
+
+
+def _grow(needed: int, quantum: int) -> int:
+    """A capacity ≥ 1.25 × needed in multiples of ``quantum`` (few distinct sizes: few recompiles)."""
+    return quantum * int(math.ceil(1.25 * needed / quantum))
+
 
 @ti.data_oriented
-class PairList:
-    """Per-particle neighbour slots: partner id and contact history."""
+class Pool:
+    """CSR rows of owned entries (key, ft, mr) and the mirror rows (entry, owner)."""
 
-    def __init__(self, capacity: int, max_neighbors: int, fp):
-        self.k = int(max_neighbors)
+    def __init__(self, n_particles: int, cap: int, fp):
+        self.cap = int(cap)
         vec3 = ti.types.vector(3, fp)
-        self.count = ti.field(ti.i32, shape=capacity)
-        self.j = ti.field(ti.i32, shape=(capacity, self.k))
-        self.ft = vec3.field(shape=(capacity, self.k))  # tangential spring force on i [N]
-        self.mr = vec3.field(shape=(capacity, self.k))  # rolling spring torque on i [N m]
+        self.fsize = 4 if fp == ti.f32 else 8
+        self.n = int(n_particles)
+        self.start = ti.field(ti.i32, shape=self.n + 1)
+        self.mstart = ti.field(ti.i32, shape=self.n + 1)
+        # one spare entry: a loop condition may read one past a row's end
+        self.key = ti.field(ti.i32, shape=self.cap + 1)
+        self.ft = vec3.field(shape=self.cap + 1)  # tangential spring force on the owner [N]
+        self.mr = vec3.field(shape=self.cap + 1)  # rolling spring torque on the owner [N m]
+        self.mp = ti.field(ti.i32, shape=self.cap + 1)  # mirror: pool entry
+        self.mo = ti.field(ti.i32, shape=self.cap + 1)  # mirror: its owner
 
     @property
-    def bytes_per_particle(self) -> int:
-        fsize = 4 if self.ft.dtype == ti.f32 else 8
-        return 4 + self.k * (4 + 6 * fsize)
+    def nbytes(self) -> int:
+        return 8 * (self.n + 1) + (self.cap + 1) * (4 + 6 * self.fsize + 8)
+
+
+@ti.data_oriented
+class Stash:
+    """Histories set aside during a build, in the old rows' order."""
+
+    def __init__(self, cap: int, fp):
+        self.cap = int(cap)
+        vec3 = ti.types.vector(3, fp)
+        self.fsize = 4 if fp == ti.f32 else 8
+        self.key = ti.field(ti.i32, shape=self.cap + 1)
+        self.ft = vec3.field(shape=self.cap + 1)
+        self.mr = vec3.field(shape=self.cap + 1)
+
+    @property
+    def nbytes(self) -> int:
+        return (self.cap + 1) * (4 + 6 * self.fsize)
 
 
 @ti.data_oriented
 class NeighborGrid:
-    """Cell arrays, the current pair list and a scratch list for rebuilding it."""
+    """Cell arrays, the pair pool and the stash for rebuilding it."""
 
-    def __init__(self, state, fp, skin: float, max_neighbors: int = 16):
+    def __init__(self, state, walls, fp, skin: float, max_neighbors: int = 16):
         self.state = state
+        self.walls = walls
         self.fp = fp
         self.skin = float(skin)
         self.skin_f = ti.field(fp, shape=())  # a field, not a constant: a new skin needs no recompile
         self.skin_f[None] = self.skin
+        self.reach_f = ti.field(fp, shape=())  # walls nearer than this get an entry
+        self.reach_f[None] = self.skin + 1e-9
         cap = state.capacity
-        self.cur = PairList(cap, max_neighbors, fp)
-        self.new = PairList(cap, max_neighbors, fp)
+        self.quantum = max(64, cap // 2)
+        # initial pool: max_neighbors / 4 entries per particle (a pair is held once: half the
+        # neighbours, and about half of those touch); grows at a build that needs more
+        self.pool = Pool(cap, max(64, cap * max(1, int(max_neighbors)) // 4), fp)
+        self.stash = Stash(max(64, cap), fp)
+        self.cnt = ti.field(ti.i32, shape=cap)
+        self.sstart = ti.field(ti.i32, shape=cap + 1)
         self.sorted_ids = ti.field(ti.i32, shape=cap)
         self.cell_of = ti.field(ti.i32, shape=cap)
-        self.needed = ti.field(ti.i32, shape=())
         self.lo = ti.Vector.field(3, fp, shape=())
         self.hi = ti.Vector.field(3, fp, shape=())
         self.cell_size = ti.field(fp, shape=())
@@ -73,8 +117,10 @@ class NeighborGrid:
         self.cell_fill = ti.field(ti.i32, shape=self.n_cell_cap)
 
     @property
-    def bytes_per_particle(self) -> int:
-        return self.cur.bytes_per_particle + self.new.bytes_per_particle + 8
+    def nbytes(self) -> int:
+        """Bytes allocated: pool, stash, per-particle arrays and cells."""
+        return (self.pool.nbytes + self.stash.nbytes + 4 * (4 * self.state.capacity + 1)
+                + 4 * (3 * self.n_cell_cap + 1))
 
     # -- kernels -----------------------------------------------------------------------
     @ti.kernel
@@ -115,73 +161,183 @@ class NeighborGrid:
             cf[c] = cs[c]
 
     @ti.kernel
+    def _scan(self, n: ti.i32, cnt: ti.template(), out: ti.template()) -> ti.i32:
+        # out[i] = cnt[0] + … + cnt[i−1]; returns the total
+        out[0] = 0
+        ti.loop_config(serialize=True)
+        for i in range(n):
+            out[i + 1] = out[i] + cnt[i]
+        return out[n]
+
+    @ti.kernel
     def _scatter(self, n: ti.i32, cf: ti.template()):
         for i in range(n):
             if self.state.active[i] == 1:
                 slot = ti.atomic_add(cf[self.cell_of[i]], 1)
                 self.sorted_ids[slot] = i
 
-    @ti.kernel
-    def _pairs(self, n: ti.i32, cs: ti.template(), old: ti.template(), new: ti.template()):
-        self.needed[None] = 0
-        for i in range(n):
-            if self.state.active[i] == 1:
-                pi = self.state.pos[i]
-                ri = self.state.radius[i]
-                ci = self.cell_coord(pi)
-                cnt = 0
-                for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
-                    c = ci + ti.Vector([dx, dy, dz])
-                    if all(c >= 0) and all(c < self.dims[None]):
-                        cid = self.cell_id(c)
-                        for s in range(cs[cid], cs[cid + 1]):
-                            j = self.sorted_ids[s]
-                            cut = ri + self.state.radius[j] + self.skin_f[None]
-                            if j != i and (self.state.pos[j] - pi).norm_sqr() < cut * cut:
-                                if cnt < new.k:
-                                    new.j[i, cnt] = j
-                                cnt += 1
-                ti.atomic_max(self.needed[None], cnt)
-                m = ti.min(cnt, new.k)
-                new.count[i] = m
-                # insertion sort by partner id: a fixed summation order makes runs reproducible
-                for a in range(1, m):
-                    key = new.j[i, a]
-                    b = a - 1
-                    while b >= 0 and new.j[i, b] > key:
-                        new.j[i, b + 1] = new.j[i, b]
-                        b -= 1
-                    new.j[i, b + 1] = key
-                # carry history by partner id (both lists sorted: one merge pass)
-                q = 0
-                no = old.count[i]
-                for a in range(m):
-                    j = new.j[i, a]
-                    new.ft[i, a] = ti.Vector([0.0, 0.0, 0.0])
-                    new.mr[i, a] = ti.Vector([0.0, 0.0, 0.0])
-                    while q < no and old.j[i, q] < j:
-                        q += 1
-                    if q < no and old.j[i, q] == j and self.state.fresh[i] == 0 and self.state.fresh[j] == 0:
-                        new.ft[i, a] = old.ft[i, q]
-                        new.mr[i, a] = old.mr[i, q]
-            else:
-                new.count[i] = 0
+    @ti.func
+    def _keep(self, L, p):
+        """Entry p holds a history worth carrying (nonzero, partner still alive)."""
+        f = L.ft[p]
+        m = L.mr[p]
+        nz = 0
+        for d in ti.static(range(3)):
+            if f[d] != 0.0 or m[d] != 0.0:
+                nz = 1
+        k = L.key[p]
+        if k >= 0:
+            if self.state.active[k] == 0:
+                nz = 0
+        return nz
 
     @ti.kernel
-    def _commit(self, n: ti.i32, src: ti.template(), dst: ti.template()):
+    def _stash_count(self, n: ti.i32, L: ti.template()):
         for i in range(n):
-            m = src.count[i]
-            dst.count[i] = m
-            for a in range(m):
-                dst.j[i, a] = src.j[i, a]
-                dst.ft[i, a] = src.ft[i, a]
-                dst.mr[i, a] = src.mr[i, a]
+            c = 0
+            if self.state.active[i] == 1 and self.state.fresh[i] == 0:
+                for p in range(L.start[i], L.start[i + 1]):
+                    c += self._keep(L, p)
+            self.cnt[i] = c
+
+    @ti.kernel
+    def _stash_fill(self, n: ti.i32, L: ti.template(), S: ti.template()):
+        for i in range(n):
+            if self.cnt[i] > 0:
+                s = self.sstart[i]
+                for p in range(L.start[i], L.start[i + 1]):
+                    if self._keep(L, p) == 1:
+                        S.key[s] = L.key[p]
+                        S.ft[s] = L.ft[p]
+                        S.mr[s] = L.mr[p]
+                        s += 1
+
+    @ti.func
+    def _wall_near(self, k, p, r):
+        """1 if wall id k is within the reach of a particle at p, radius r."""
+        wl = self.walls
+        d = -1.0
+        nv = ti.Vector([0.0, 0.0, 0.0])
+        if k < wl.n_planes:
+            d, nv = wl.plane_gap(k, p, r)
+        elif k < wl.n_planes + wl.n_cyl:
+            d, nv = wl.cylinder_gap(k - wl.n_planes, p, r)
+        else:
+            d, nv = wl.slot_gap(k - wl.n_planes - wl.n_cyl, p, r)
+        # between builds no particle moves more than skin/2 and every gap is 1-Lipschitz in
+        # position, so a wall beyond the reach cannot be touched before the next build
+        return ti.select(d > -self.reach_f[None], 1, 0)
+
+    @ti.func
+    def _row(self, i, cs, L, write: ti.template()):
+        """Count (write=False) or write the owned entries of particle i; returns the count."""
+        pi = self.state.pos[i]
+        ri = self.state.radius[i]
+        c = 0
+        p0 = 0
+        if ti.static(write):
+            p0 = L.start[i]
+        for k in range(self.walls.count):
+            if self._wall_near(k, pi, ri) == 1:
+                if ti.static(write):
+                    L.key[p0 + c] = k - WALL_KEY
+                c += 1
+        w = c
+        ci = self.cell_coord(pi)
+        for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
+            cc = ci + ti.Vector([dx, dy, dz])
+            if all(cc >= 0) and all(cc < self.dims[None]):
+                cid = self.cell_id(cc)
+                for s in range(cs[cid], cs[cid + 1]):
+                    j = self.sorted_ids[s]
+                    if j > i:
+                        cut = ri + self.state.radius[j] + self.skin_f[None]
+                        if (self.state.pos[j] - pi).norm_sqr() < cut * cut:
+                            if ti.static(write):
+                                L.key[p0 + c] = j
+                            c += 1
+        if ti.static(write):
+            # insertion sort of the partners by id: a fixed summation order makes runs reproducible
+            for a in range(p0 + w + 1, p0 + c):
+                key = L.key[a]
+                b = a - 1
+                while b >= p0 + w and L.key[b] > key:
+                    L.key[b + 1] = L.key[b]
+                    b -= 1
+                L.key[b + 1] = key
+        return c
+
+    @ti.kernel
+    def _row_count(self, n: ti.i32, cs: ti.template(), L: ti.template()):
+        for i in range(n):
+            c = 0
+            if self.state.active[i] == 1:
+                c = self._row(i, cs, L, False)
+            self.cnt[i] = c
+
+    @ti.kernel
+    def _row_fill(self, n: ti.i32, cs: ti.template(), L: ti.template(), S: ti.template()):
+        for i in range(n):
+            if self.state.active[i] == 1:
+                self._row(i, cs, L, True)
+                # carry history by key (old and new rows both sorted: one merge pass)
+                q = self.sstart[i]
+                q1 = self.sstart[i + 1]
+                for p in range(L.start[i], L.start[i + 1]):
+                    k = L.key[p]
+                    L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
+                    L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
+                    while q < q1 and S.key[q] < k:
+                        q += 1
+                    if q < q1 and S.key[q] == k:
+                        if k < 0 or self.state.fresh[k] == 0:
+                            L.ft[p] = S.ft[q]
+                            L.mr[p] = S.mr[q]
+
+    @ti.kernel
+    def _mirror_count(self, n: ti.i32, L: ti.template()):
+        for i in range(n):
+            self.cnt[i] = 0
+        for i in range(n):
+            for p in range(L.start[i], L.start[i + 1]):
+                k = L.key[p]
+                if k >= 0:
+                    ti.atomic_add(self.cnt[k], 1)
+
+    @ti.kernel
+    def _mirror_fill(self, n: ti.i32, L: ti.template()):
+        for i in range(n):
+            self.cnt[i] = L.mstart[i]
+        for i in range(n):
+            for p in range(L.start[i], L.start[i + 1]):
+                k = L.key[p]
+                if k >= 0:
+                    s = ti.atomic_add(self.cnt[k], 1)
+                    L.mp[s] = p
+                    L.mo[s] = i
+        for j in range(n):
+            # the fill order above depends on scheduling: sort by entry (= by owner)
+            a0 = L.mstart[j]
+            for a in range(a0 + 1, L.mstart[j + 1]):
+                kp = L.mp[a]
+                ko = L.mo[a]
+                b = a - 1
+                while b >= a0 and L.mp[b] > kp:
+                    L.mp[b + 1] = L.mp[b]
+                    L.mo[b + 1] = L.mo[b]
+                    b -= 1
+                L.mp[b + 1] = kp
+                L.mo[b + 1] = ko
+
+    @ti.kernel
+    def _commit(self, n: ti.i32):
+        for i in range(n):
             self.state.pos_build[i] = self.state.pos[i]
             self.state.fresh[i] = 0
 
     # -- host side -----------------------------------------------------------------------
     def build(self, r_max: float) -> None:
-        """Rebuild the pair list for the active particles (history preserved)."""
+        """Rebuild the pair pool for the active particles (history preserved)."""
         n = self.state.high
         self._bbox(n)
         lo, hi = self.lo[None].to_numpy(), self.hi[None].to_numpy()
@@ -206,24 +362,61 @@ class NeighborGrid:
         self._count(n, ncell, self.cell_count)
         self._prefix(ncell, self.cell_count, self.cell_start, self.cell_fill)
         self._scatter(n, self.cell_fill)
-        self._pairs(n, self.cell_start, self.cur, self.new)
-        needed = int(self.needed[None])
-        if needed > self.new.k:
-            # grow both lists; rebuild from the current list so history is kept
-            k = 8 * int(math.ceil(needed * 1.25 / 8))  # few distinct sizes: few recompiles
-            self.new = PairList(self.state.capacity, k, self.fp)
-            self._pairs(n, self.cell_start, self.cur, self.new)
-            self.cur = PairList(self.state.capacity, k, self.fp)
+        # set the histories aside, then rewrite the pool
+        self._stash_count(n, self.pool)
+        held = int(self._scan(n, self.cnt, self.sstart))
+        if held > self.stash.cap:
+            self.stash = Stash(_grow(held, self.quantum), self.fp)
+        self._stash_fill(n, self.pool, self.stash)
+        self._row_count(n, self.cell_start, self.pool)
+        total = int(self._scan(n, self.cnt, self.pool.start))
+        if total > self.pool.cap:
+            self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
+            self._scan(n, self.cnt, self.pool.start)
             self.grows += 1
-        self._commit(n, self.new, self.cur)
+        self._row_fill(n, self.cell_start, self.pool, self.stash)
+        self._mirror_count(n, self.pool)
+        self._scan(n, self.cnt, self.pool.mstart)
+        self._mirror_fill(n, self.pool)
+        self._commit(n)
         self.builds += 1
+
+    def load_rows(self, start: np.ndarray, key: np.ndarray, ft: np.ndarray, mr: np.ndarray) -> None:
+        """Install saved rows (a checkpoint); the next build carries their history."""
+        total = int(start[-1])
+        if total > self.pool.cap:
+            self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
+        L = self.pool
+        s = np.full(L.n + 1, total, np.int32)
+        s[: len(start)] = start
+        L.start.from_numpy(s)
+        for field, arr in ((L.key, key), (L.ft, ft), (L.mr, mr)):
+            full = np.zeros(field.shape + tuple(arr.shape[1:]), arr.dtype)
+            full[:total] = arr[:total]
+            field.from_numpy(full)
+
+    def rows_numpy(self, high: int) -> dict[str, np.ndarray]:
+        """The owned rows of particles [0, high): start (high + 1), key, ft, mr (start[-1] entries)."""
+        L = self.pool
+        start = L.start.to_numpy()[: high + 1]
+        total = int(start[-1]) if high > 0 else 0
+        return {"start": start, "key": L.key.to_numpy()[:total], "ft": L.ft.to_numpy()[:total],
+                "mr": L.mr.to_numpy()[:total]}
+
+    def entry(self, i: int, j: int) -> int | None:
+        """Pool index of the pair (i, j) (held by min(i, j)), or None (for tests)."""
+        a, b = min(i, j), max(i, j)
+        s0, s1 = int(self.pool.start[a]), int(self.pool.start[a + 1])
+        keys = self.pool.key.to_numpy()[s0:s1]
+        hits = np.flatnonzero(keys == b)
+        return s0 + int(hits[0]) if len(hits) else None
 
     def pairs_numpy(self) -> set[tuple[int, int]]:
         """The current pair list as a set of (i, j) with i < j (for tests)."""
-        cnt = self.cur.count.to_numpy()
-        jj = self.cur.j.to_numpy()
+        r = self.rows_numpy(self.state.high)
         out = set()
-        for i in np.flatnonzero(cnt):
-            for j in jj[i, : cnt[i]]:
-                out.add((min(i, int(j)), max(i, int(j))))
+        for i in range(self.state.high):
+            for k in r["key"][r["start"][i]: r["start"][i + 1]]:
+                if k >= 0:
+                    out.add((i, int(k)))
         return out

@@ -13,6 +13,7 @@ above 0.5 T_R is refused.
 """
 
 
+import math
 import time as _time
 
 import numpy as np
@@ -23,7 +24,7 @@ from taichi_dem.contact import get_law
 from taichi_dem.contact.params import fill_pair_field, pair_params_type
 from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.materials import Interaction, Material, PairTable, rayleigh_time_step
-from taichi_dem.neighbors import NeighborGrid
+from taichi_dem.neighbors import WALL_KEY, NeighborGrid
 from taichi_dem.state import ParticleState
 from taichi_dem.wallset import WallSet
 
@@ -79,9 +80,8 @@ class Simulation:
     domain : ((x0, y0, z0), (x1, y1, z1)) or None
         If given, a particle leaving this box stops the run (escaped particle).
     max_neighbors : int
-        Initial neighbour slots per particle (the lists grow when needed).
-    max_wall_contacts : int
-        Wall contacts a particle may have at once (fails loudly when exceeded).
+        Sizes the initial pair pool (max_neighbors / 4 entries per particle; it grows when needed).
+        Wall contacts are held in the same pool, so their number per particle has no limit.
     check_interval : int
         Steps between NaN / escape checks.
     execution : {"auto", "serial", "parallel"}
@@ -107,7 +107,6 @@ class Simulation:
         skin: float | None = None,
         domain=None,
         max_neighbors: int = 16,
-        max_wall_contacts: int = 6,
         check_interval: int = 100,
         execution: str = "auto",
         threads: int | None = None,
@@ -154,19 +153,11 @@ class Simulation:
         self.gravity = ti.Vector.field(3, self.fp, shape=())
         self.gravity[None] = np.asarray(gravity, float)
 
-        self.n_wall_slots = max(1, min(self.walls.count, int(max_wall_contacts)))
-        vec3 = ti.types.vector(3, self.fp)
-        shape = (self.capacity, self.n_wall_slots)
-        self.ws_id = ti.field(ti.i32, shape=shape)
-        self.ws_ft, self.ws_mr = vec3.field(shape=shape), vec3.field(shape=shape)
-        self.ws_id.fill(-1)
-        self.ws_mask = ti.field(ti.i32, shape=self.capacity)
-        self.wall_cand = ti.field(ti.i32, shape=self.capacity)  # bitmask of walls near each particle
         if self.walls.count > 31:
             raise ConfigError(f"at most 31 walls are supported, got {self.walls.count}")
 
         self.disp = ti.field(self.fp, shape=2)  # max displacement since build: now, after next drift
-        self.flags = ti.field(ti.i32, shape=4)  # 0 wall-slot overflow, 1 first NaN, 2 first escape
+        self.flags = ti.field(ti.i32, shape=4)  # 1 first NaN, 2 first escape
         self.rm_count = ti.field(ti.i32, shape=())
         self.rm_id = ti.field(ti.i32, shape=self.capacity)
         self.rm_tag = ti.field(ti.i32, shape=self.capacity)
@@ -208,7 +199,6 @@ class Simulation:
                 )
         idx = self.particles.add(position, radius, mat.density, mid, velocity, angular_velocity, tag)
         if len(idx):
-            self._reset_wall_slots(idx)
             self._r_max = max(self._r_max, float(np.max(rad)))
             self._r_min_by_mat[mid] = min(self._r_min_by_mat.get(mid, np.inf), float(np.min(rad)))
             self._need_build = True
@@ -219,18 +209,6 @@ class Simulation:
         """Deactivate particles (their slots become free for later additions)."""
         self.particles.remove(indices)
         self._forces_valid = False
-
-    @ti.kernel
-    def _reset_wall_slots_k(self, idx: ti.types.ndarray()):
-        for k in range(idx.shape[0]):
-            self.ws_mask[idx[k]] = 0
-            for s in range(self.n_wall_slots):
-                self.ws_id[idx[k], s] = -1
-                self.ws_ft[idx[k], s] = ti.Vector([0.0, 0.0, 0.0])
-                self.ws_mr[idx[k], s] = ti.Vector([0.0, 0.0, 0.0])
-
-    def _reset_wall_slots(self, idx: np.ndarray) -> None:
-        self._reset_wall_slots_k(np.ascontiguousarray(idx, dtype=np.int32))
 
     # ------------------------------------------------------------------ time step
     def rayleigh_time(self) -> float:
@@ -255,7 +233,7 @@ class Simulation:
             skin = self._skin_requested
             if skin is None:
                 skin = 0.25 * 2.0 * self._r_max
-            self.grid = NeighborGrid(self.particles, self.fp, skin, self._max_neighbors)
+            self.grid = NeighborGrid(self.particles, self.walls, self.fp, skin, self._max_neighbors)
 
     # ------------------------------------------------------------------ kernels
     @ti.func
@@ -275,119 +253,120 @@ class Simulation:
         return force, torque, ft_hist, mr_hist
 
     @ti.func
-    def _wall_contact(self, i, wid, delta, n, dt):
+    def _wall_entry(self, i, L, p, pi, ri, dt):
+        """Force and torque on particle i from the wall of pool entry p (history in the entry)."""
         st = self.particles
-        f = ti.Vector([0.0, 0.0, 0.0])
-        t = ti.Vector([0.0, 0.0, 0.0])
-        # bit wid of ws_mask says a history slot is held for wall wid: untouched walls cost nothing
-        held = (self.ws_mask[i] >> wid) & 1
-        if delta > 0.0 or held == 1:
-            found, free = -1, -1
-            for s in range(self.n_wall_slots):
-                if self.ws_id[i, s] == wid:
-                    found = s
-                elif self.ws_id[i, s] == -1 and free == -1:
-                    free = s
-            if delta > 0.0:
-                s = found
-                if s == -1:
-                    s = free
-                    if s == -1:
-                        self.flags[0] = 1
-                    else:
-                        self.ws_id[i, s] = wid
-                        self.ws_mask[i] |= 1 << wid
-                        self.ws_ft[i, s] = ti.Vector([0.0, 0.0, 0.0])
-                        self.ws_mr[i, s] = ti.Vector([0.0, 0.0, 0.0])
-                if s >= 0:
-                    r = st.radius[i]
-                    m = st.mass[i]
-                    p = self.pair[st.material[i], self.wall_mat[wid]]
-                    zero = ti.Vector([0.0, 0.0, 0.0])
-                    f, t, fh, mh = self._resolve_contact(
-                        delta, n, st.vel[i], zero, st.omega[i], zero, r - delta, 0.0, r, m,
-                        st.inertia[i] + m * r * r, p, self.ws_ft[i, s], self.ws_mr[i, s], dt)
-                    self.ws_ft[i, s] = fh
-                    self.ws_mr[i, s] = mh
-            elif found >= 0:  # contact opened: history dropped
-                self.ws_id[i, found] = -1
-                self.ws_mask[i] &= ~(1 << wid)
-                self.ws_ft[i, found] = ti.Vector([0.0, 0.0, 0.0])
-                self.ws_mr[i, found] = ti.Vector([0.0, 0.0, 0.0])
-        return f, t
-
-    @ti.func
-    def _walls_i(self, i, pi, ri, dt):
-        """Force and torque on particle i from the walls near it."""
         wl = self.walls
+        wid = L.key[p] + WALL_KEY
+        d = -1.0
+        nv = ti.Vector([0.0, 0.0, 0.0])
+        if wid < wl.n_planes:  # wall ids: planes, cylinders, slots
+            d, nv = wl.plane_gap(wid, pi, ri)
+        elif wid < wl.n_planes + wl.n_cyl:
+            d, nv = wl.cylinder_gap(wid - wl.n_planes, pi, ri)
+        else:
+            d, nv = wl.slot_gap(wid - wl.n_planes - wl.n_cyl, pi, ri)
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
-        # only walls found near the particle at the last neighbour build (or still holding history)
-        near = self.wall_cand[i] | self.ws_mask[i]
-        for k in range(wl.n_planes):  # wall ids: planes, cylinders, slots
-            if (near >> k) & 1:
-                d, nv = wl.plane_gap(k, pi, ri)
-                df, dm = self._wall_contact(i, k, d, nv, dt)
-                f += df
-                t += dm
-        for k in range(wl.n_cyl):
-            wid = wl.n_planes + k
-            if (near >> wid) & 1:
-                d, nv = wl.cylinder_gap(k, pi, ri)
-                df, dm = self._wall_contact(i, wid, d, nv, dt)
-                f += df
-                t += dm
-        for k in range(wl.n_slots):
-            wid = wl.n_planes + wl.n_cyl + k
-            if (near >> wid) & 1:
-                d, nv = wl.slot_gap(k, pi, ri)
-                df, dm = self._wall_contact(i, wid, d, nv, dt)
+        if d > 0.0:
+            m = st.mass[i]
+            p_ = self.pair[st.material[i], self.wall_mat[wid]]
+            zero = ti.Vector([0.0, 0.0, 0.0])
+            f, t, fh, mh = self._resolve_contact(
+                d, nv, st.vel[i], zero, st.omega[i], zero, ri - d, 0.0, ri, m,
+                st.inertia[i] + m * ri * ri, p_, L.ft[p], L.mr[p], dt)
+            L.ft[p] = fh
+            L.mr[p] = mh
+        else:  # contact open: history dropped
+            L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
+            L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
+        return f, t
+
+    @ti.func
+    def _walls_i(self, i, L, pi, ri, dt):
+        """Force and torque on particle i from the walls near it (its entries with key < 0)."""
+        f = ti.Vector([0.0, 0.0, 0.0])
+        t = ti.Vector([0.0, 0.0, 0.0])
+        for p in range(L.start[i], L.start[i + 1]):
+            if L.key[p] < 0:
+                df, dm = self._wall_entry(i, L, p, pi, ri, dt)
                 f += df
                 t += dm
         return f, t
 
     @ti.func
-    def _forces_i(self, i, L, dt):
-        """F = m g + walls + neighbours and T for particle i (writes only i and i's histories)."""
+    def _pair(self, i, j, pi, ri, ft_old, mr_old, dt):
+        """Contact of i with particle j, from i's side: (touching, force, torque, ft_new, mr_new)."""
+        st = self.particles
+        touching = 0
+        df = ti.Vector([0.0, 0.0, 0.0])
+        dm = ti.Vector([0.0, 0.0, 0.0])
+        fh = ti.Vector([0.0, 0.0, 0.0])
+        mh = ti.Vector([0.0, 0.0, 0.0])
+        if st.active[j] == 1:
+            dvec = st.pos[j] - pi
+            dist = dvec.norm()
+            rj = st.radius[j]
+            delta = ri + rj - dist
+            if delta > 0.0 and dist > 0.0:
+                touching = 1
+                nv = dvec / dist
+                mi = st.mass[i]
+                mj = st.mass[j]
+                # symmetric expressions: the (j, i) evaluation gives exactly the opposite force
+                r_star = ri * rj / (ri + rj)
+                m_star = mi * mj / (mi + mj)
+                ii = st.inertia[i] + mi * ri * ri
+                ij = st.inertia[j] + mj * rj * rj
+                i_roll = ii * ij / (ii + ij)
+                p = self.pair[st.material[i], st.material[j]]
+                df, dm, fh, mh = self._resolve_contact(
+                    delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
+                    ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
+                    ft_old, mr_old, dt)
+        return touching, df, dm, fh, mh
+
+    @ti.func
+    def _forces_a(self, i, L, dt):
+        """First half of i's forces: m g + walls + partners j < i (held by j: read, not written)."""
         st = self.particles
         f = st.mass[i] * self.gravity[None]
         t = ti.Vector([0.0, 0.0, 0.0])
         pi = st.pos[i]
         ri = st.radius[i]
-        df, dm = self._walls_i(i, pi, ri, dt)
+        df, dm = self._walls_i(i, L, pi, ri, dt)
         f += df
         t += dm
-        mi = st.mass[i]
-        for a in range(L.count[i]):
-            j = L.j[i, a]
-            touching = False
-            if st.active[j] == 1:
-                dvec = st.pos[j] - pi
-                dist = dvec.norm()
-                rj = st.radius[j]
-                delta = ri + rj - dist
-                if delta > 0.0 and dist > 0.0:
-                    touching = True
-                    nv = dvec / dist
-                    mj = st.mass[j]
-                    # symmetric expressions: the (j, i) evaluation gives exactly the opposite force
-                    r_star = ri * rj / (ri + rj)
-                    m_star = mi * mj / (mi + mj)
-                    ii = st.inertia[i] + mi * ri * ri
-                    ij = st.inertia[j] + mj * rj * rj
-                    i_roll = ii * ij / (ii + ij)
-                    p = self.pair[st.material[i], st.material[j]]
-                    df, dm, fh, mh = self._resolve_contact(
-                        delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
-                        ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
-                        L.ft[i, a], L.mr[i, a], dt)
-                    L.ft[i, a] = fh
-                    L.mr[i, a] = mh
+        for q in range(L.mstart[i], L.mstart[i + 1]):
+            e = L.mp[q]
+            # the owner's history is the opposite of what i feels
+            touching, df2, dm2, fh, mh = self._pair(i, L.mo[q], pi, ri, -L.ft[e], -L.mr[e], dt)
+            if touching == 1:
+                f += df2
+                t += dm2
+        st.force[i] = f
+        st.torque[i] = t
+
+    @ti.func
+    def _forces_b(self, i, L, dt):
+        """Second half: partners j > i, whose histories i holds (and updates)."""
+        st = self.particles
+        f = st.force[i]
+        t = st.torque[i]
+        pi = st.pos[i]
+        ri = st.radius[i]
+        for p in range(L.start[i], L.start[i + 1]):
+            j = L.key[p]
+            if j >= 0:
+                touching, df, dm, fh, mh = self._pair(i, j, pi, ri, L.ft[p], L.mr[p], dt)
+                if touching == 1:
+                    L.ft[p] = fh
+                    L.mr[p] = mh
                     f += df
                     t += dm
-            if not touching:  # contact open: history dropped
-                L.ft[i, a] = ti.Vector([0.0, 0.0, 0.0])
-                L.mr[i, a] = ti.Vector([0.0, 0.0, 0.0])
+                else:  # contact open: history dropped
+                    L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
+                    L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
         st.force[i] = f
         st.torque[i] = t
 
@@ -433,7 +412,10 @@ class Simulation:
                 self._kick_drift_i(i, dt)
         for i in range(n):
             if self.particles.active[i] == 1:
-                self._forces_i(i, L, dt * (1 - forces_only))
+                self._forces_a(i, L, dt * (1 - forces_only))
+        for i in range(n):
+            if self.particles.active[i] == 1:
+                self._forces_b(i, L, dt * (1 - forces_only))
         self.disp[0] = 0.0
         self.disp[1] = 0.0
         for i in range(n):
@@ -457,7 +439,10 @@ class Simulation:
                         self._kick_drift_i(i, dt)
             for i in range(n):
                 if self.particles.active[i] == 1:
-                    self._forces_i(i, L, dt * (1 - forces_only))
+                    self._forces_a(i, L, dt * (1 - forces_only))
+            for i in range(n):
+                if self.particles.active[i] == 1:
+                    self._forces_b(i, L, dt * (1 - forces_only))
             d_now_max = 0.0
             d_next_max = 0.0
             if forces_only == 0:
@@ -482,32 +467,9 @@ class Simulation:
         for i in range(n):
             if st.active[i] == 1:
                 if ti.static(part == "walls"):
-                    f, t = self._walls_i(i, st.pos[i], st.radius[i], 0.0)
+                    f, t = self._walls_i(i, L, st.pos[i], st.radius[i], 0.0)
                     st.force[i] = f
                     st.torque[i] = t
-
-    @ti.kernel
-    def _wall_candidates_k(self, n: ti.i32, reach: float):
-        # Walls within `reach` (the skin) of a particle at build time: between builds no particle
-        # moves more than skin/2 and every gap is 1-Lipschitz in position, so no contact is missed.
-        st = self.particles
-        wl = self.walls
-        for i in range(n):
-            mask = 0
-            if st.active[i] == 1:
-                for k in range(wl.n_planes):
-                    d, nv = wl.plane_gap(k, st.pos[i], st.radius[i])
-                    if d > -reach:
-                        mask |= 1 << k
-                for k in range(wl.n_cyl):
-                    d, nv = wl.cylinder_gap(k, st.pos[i], st.radius[i])
-                    if d > -reach:
-                        mask |= 1 << (wl.n_planes + k)
-                for k in range(wl.n_slots):
-                    d, nv = wl.slot_gap(k, st.pos[i], st.radius[i])
-                    if d > -reach:
-                        mask |= 1 << (wl.n_planes + wl.n_cyl + k)
-            self.wall_cand[i] = mask
 
     @ti.kernel
     def _contact_count(self, n: ti.i32, L: ti.template()) -> ti.i32:
@@ -515,16 +477,17 @@ class Simulation:
         c = 0
         for i in range(n):
             if st.active[i] == 1:
-                for a in range(L.count[i]):
-                    j = L.j[i, a]
-                    if st.active[j] == 1 and (st.pos[j] - st.pos[i]).norm() < st.radius[i] + st.radius[j]:
-                        c += 1
-        return c // 2
+                for p in range(L.start[i], L.start[i + 1]):
+                    j = L.key[p]
+                    if j >= 0:
+                        if st.active[j] == 1 and (st.pos[j] - st.pos[i]).norm() < st.radius[i] + st.radius[j]:
+                            c += 1
+        return c
 
     def contact_count(self) -> int:
         """Number of touching particle pairs now."""
         self._setup()
-        return int(self._contact_count(self.particles.high, self.grid.cur))
+        return int(self._contact_count(self.particles.high, self.grid.pool))
 
     @ti.kernel
     def _check_k(self, n: ti.i32, use_domain: ti.i32, lo: ti.types.vector(3, ti.f64),
@@ -559,15 +522,14 @@ class Simulation:
             # initial forces with zero history increment: repeated setups do not advance history
             n, dt = self.particles.high, self.dt
             if self.serial:
-                self._steps_serial(n, self.grid.cur, dt, self.time, 0, 1.0, 1)
+                self._steps_serial(n, self.grid.pool, dt, self.time, 0, 1.0, 1)
             else:
-                self._step_parallel(n, self.grid.cur, dt, self.time, 1)
+                self._step_parallel(n, self.grid.pool, dt, self.time, 1)
             self._forces_valid = True
 
     def _build(self) -> None:
         t0 = _time.perf_counter()
         self.grid.build(self._r_max)
-        self._wall_candidates_k(self.particles.high, self.grid.skin + 1e-9)
         self._need_build = False
         self.timings["build"] += _time.perf_counter() - t0
 
@@ -580,9 +542,9 @@ class Simulation:
         # differ by rounding, which must never push a particle past skin/2 unnoticed
         trigger = half * (1.0 - REBUILD_MARGIN)
         if self.serial:
-            done = int(self._steps_serial(n, self.grid.cur, dt, self.time, nsteps, trigger, 0))
+            done = int(self._steps_serial(n, self.grid.pool, dt, self.time, nsteps, trigger, 0))
         else:
-            self._step_parallel(n, self.grid.cur, dt, self.time + dt, 0)
+            self._step_parallel(n, self.grid.pool, dt, self.time + dt, 0)
             done = 1
         self.time += done * dt  # simulated time is kept in float64 whatever the precision
         self.steps += done
@@ -635,7 +597,7 @@ class Simulation:
         self.timings["integrate"] += _time.perf_counter() - t0
 
     def check(self) -> None:
-        """Raise SimulationError on NaN, escaped particles or a wall-slot overflow."""
+        """Raise SimulationError on NaN or escaped particles."""
         t0 = _time.perf_counter()
         cap = self.capacity
         self.flags[1] = cap
@@ -658,11 +620,6 @@ class Simulation:
             raise SimulationError(
                 f"particle {i} escaped the domain {self.domain[0].tolist()}–{self.domain[1].tolist()} m "
                 f"at t = {self.time:.6g} s (step {self.steps}); position {self.particles.pos[i].to_numpy()}"
-            )
-        if f[0]:
-            raise SimulationError(
-                f"a particle touched more than max_wall_contacts = {self.n_wall_slots} walls at once; "
-                "construct the Simulation with a larger max_wall_contacts"
             )
 
     def _drain(self) -> None:
@@ -697,16 +654,14 @@ class Simulation:
         """Write the full state (particles, contact histories, gates, clock) to an .npz file."""
         self._drain()
         a = {f"p_{k}": getattr(self.particles, k).to_numpy() for k in self._PARTICLE_FIELDS}
-        a.update(ws_mask=self.ws_mask.to_numpy(), ws_id=self.ws_id.to_numpy(), ws_ft=self.ws_ft.to_numpy(),
-                 ws_mr=self.ws_mr.to_numpy(),
-                 gates=self.walls.sl_open.to_numpy(), clock=np.array([self.time, self.steps]),
+        a.update(gates=self.walls.sl_open.to_numpy(), clock=np.array([self.time, self.steps]),
                  dt=np.array(np.nan if self.dt is None else self.dt), high=np.array(self.particles.high),
                  r_max=np.array(self._r_max),
                  r_min=np.array([[m, r] for m, r in self._r_min_by_mat.items()]).reshape(-1, 2))
         if self.grid is not None:
-            c = self.grid.cur
-            a.update(nb_count=c.count.to_numpy(), nb_j=c.j.to_numpy(), nb_ft=c.ft.to_numpy(),
-                     nb_mr=c.mr.to_numpy(), skin=np.array(self.grid.skin))
+            r = self.grid.rows_numpy(self.particles.high)
+            a.update(nb_start=r["start"], nb_key=r["key"], nb_ft=r["ft"], nb_mr=r["mr"],
+                     skin=np.array(self.grid.skin))
         for k, v in (extra or {}).items():
             a[f"x_{k}"] = np.asarray(v)
         np.savez_compressed(path, **a)
@@ -721,10 +676,6 @@ class Simulation:
             raise ConfigError(f"checkpoint capacity {d['p_pos'].shape[0]} != Simulation capacity {self.capacity}")
         for k in self._PARTICLE_FIELDS:
             getattr(self.particles, k).from_numpy(d[f"p_{k}"])
-        self.ws_mask.from_numpy(d["ws_mask"])
-        self.ws_id.from_numpy(d["ws_id"])
-        self.ws_ft.from_numpy(d["ws_ft"])
-        self.ws_mr.from_numpy(d["ws_mr"])
         self.walls.sl_open.from_numpy(d["gates"])
         self.time, self.steps = float(d["clock"][0]), int(d["clock"][1])
         self.particles.high = int(d["high"])
@@ -732,17 +683,14 @@ class Simulation:
         self._r_min_by_mat = {int(m): float(r) for m, r in d["r_min"]}
         if np.isfinite(d["dt"]):
             self.dt = float(d["dt"])
-        if "nb_j" in d:
+        if "nb_j" in d or "ws_id" in d:
+            raise ConfigError(f"{path} was written by an older tdem (fixed neighbour slots); rerun it")
+        if "nb_key" in d:
             self._skin_requested = float(d["skin"])
-            self._max_neighbors = int(d["nb_j"].shape[1])
             self.grid = None
             self._resolve()
-            c = self.grid.cur
-            c.count.from_numpy(d["nb_count"])
-            c.j.from_numpy(d["nb_j"])
-            c.ft.from_numpy(d["nb_ft"])
-            c.mr.from_numpy(d["nb_mr"])
-            self._need_build = True  # rebuild (history is carried) to refresh the wall candidates
+            self.grid.load_rows(d["nb_start"], d["nb_key"], d["nb_ft"], d["nb_mr"])
+            self._need_build = True  # rebuild (history is carried) to refresh the wall entries
             self._forces_valid = True
         return {k[2:]: d[k] for k in d.files if k.startswith("x_")}
 
@@ -778,10 +726,9 @@ class Simulation:
         return self.particles.count()
 
     def memory_bytes_per_particle(self) -> int:
-        """State + pair lists + wall slots, bytes per particle slot."""
-        fs = 4 if self.precision == "f32" else 8
-        grid = self.grid.bytes_per_particle if self.grid is not None else 0
-        return ParticleState.BYTES_PER_PARTICLE[self.precision] + grid + 4 + self.n_wall_slots * (4 + 6 * fs)
+        """State + neighbour grid + contact history (pair pool, stash), bytes allocated per particle slot."""
+        grid = self.grid.nbytes if self.grid is not None else 0
+        return ParticleState.BYTES_PER_PARTICLE[self.precision] + int(math.ceil(grid / self.capacity))
 
     def __repr__(self) -> str:
         return (f"Simulation(particles={self.n_active}/{self.capacity}, walls={self.walls.count}, "

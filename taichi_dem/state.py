@@ -3,7 +3,7 @@
 Bytes per particle (f32; f64 doubles the float part): position, velocity, angular velocity,
 force, torque, position at the last neighbour build: 6 × 12 = 72; radius, mass, inertia: 12;
 material, active, tag, fresh: 16. Total 100 B (f64: 184 B). Contact history is held by
-:mod:`taichi_dem.neighbors` and the wall slots in :mod:`taichi_dem.simulation`.
+the pair pool of :mod:`taichi_dem.neighbors` (particle pairs and wall contacts alike).
 """
 
 

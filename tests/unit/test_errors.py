@@ -68,9 +68,11 @@ def test_escaped_particle_stops_the_run():
         sim.run(duration=0.01)
 
 
-def test_wall_contact_overflow_fails_loudly():
+def test_corner_particle_touches_every_wall():
+    # wall contacts live in the growing pair pool: no per-particle limit to overflow
     walls = [Plane((0, 0, 0), (0, 0, 1), "steel"), Plane((0, 0, 0), (1, 0, 0), "steel")]
-    sim = sim_with(walls=walls, max_wall_contacts=1, gravity=(-9.81, 0, -9.81))
+    sim = sim_with(walls=walls, gravity=(0, 0, 0))
     sim.add_particles([[0.0019, 0, 0.0019]], 0.002, "bead")  # in the corner: touches both
-    with pytest.raises(SimulationError, match="max_wall_contacts = 1"):
-        sim.run(steps=10)
+    sim.run(steps=1)
+    f = sim.particles.force[0].to_numpy()
+    assert f[0] > 0 and f[2] > 0

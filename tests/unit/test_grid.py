@@ -42,10 +42,8 @@ def test_grid_equals_brute_force(n, ratio, box, skin_frac, seed, start_k):
 
 
 def entry(sim, i, j):
-    """Slot of partner j in i's current list, or None."""
-    cnt = sim.grid.cur.count.to_numpy()[i]
-    hits = np.flatnonzero(sim.grid.cur.j.to_numpy()[i, :cnt] == j)
-    return int(hits[0]) if len(hits) else None
+    """Pool index of the pair (i, j) (held by min(i, j)), or None."""
+    return sim.grid.entry(i, j)
 
 
 def test_history_follows_partner_through_rebuilds():
@@ -55,20 +53,21 @@ def test_history_follows_partner_through_rebuilds():
     sim.add_particles([[0, 0, 0], [0.1, 0, 0], [1.999 * r, 0, 0]], r, "m")  # 0 touches 2
     sim._setup()
     a = entry(sim, 0, 2)
-    sim.grid.cur.ft[0, a] = [0.0, 1.0, 2.0]
-    sim.grid.cur.mr[0, a] = [0.0, 3.0, 4.0]
-    # particle 1 moves next to 0: the sorted list becomes [1, 2] and the history must follow j = 2
+    sim.grid.pool.ft[a] = [0.0, 1.0, 2.0]
+    sim.grid.pool.mr[a] = [0.0, 3.0, 4.0]
+    # particle 1 moves next to 0: the sorted row becomes [1, 2] and the history must follow j = 2
     sim.particles.pos[1] = [-1.999 * r, 0, 0]
     sim.grid.build(sim._r_max)
-    assert entry(sim, 0, 1) == 0 and entry(sim, 0, 2) == 1
-    assert np.array_equal(sim.grid.cur.ft[0, 1].to_numpy(), [0.0, 1.0, 2.0])
-    assert np.array_equal(sim.grid.cur.mr[0, 1].to_numpy(), [0.0, 3.0, 4.0])
-    assert not sim.grid.cur.ft[0, 0].to_numpy().any()
+    assert entry(sim, 0, 1) == entry(sim, 0, 2) - 1
+    a = entry(sim, 0, 2)
+    assert np.array_equal(sim.grid.pool.ft[a].to_numpy(), [0.0, 1.0, 2.0])
+    assert np.array_equal(sim.grid.pool.mr[a].to_numpy(), [0.0, 3.0, 4.0])
+    assert not sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy().any()
     # a particle recycled into slot 2 is a new partner: its pair history starts from zero
     sim.remove_particles([2])
     sim.add_particles([[1.999 * r, 0, 0]], r, "m")
     sim.grid.build(sim._r_max)
-    assert not sim.grid.cur.ft[0, entry(sim, 0, 2)].to_numpy().any()
+    assert not sim.grid.pool.ft[entry(sim, 0, 2)].to_numpy().any()
 
 
 def test_history_dropped_when_contact_opens():
@@ -77,8 +76,27 @@ def test_history_dropped_when_contact_opens():
                      skin=0.5 * r, precision="f64")
     sim.add_particles([[0, 0, 0], [1.999 * r, 0, 0]], r, "m", velocity=[[0, 0.01, 0], [0, -0.01, 0]])
     sim.run(steps=5)
-    assert np.abs(sim.grid.cur.ft[0, 0].to_numpy()).max() > 0  # shearing contact loads the spring
+    a = entry(sim, 0, 1)
+    assert np.abs(sim.grid.pool.ft[a].to_numpy()).max() > 0  # shearing contact loads the spring
     sim.particles.pos[1] = [2.1 * r, 0, 0]  # still a neighbour (within the skin), no longer touching
     sim.run(steps=1)
     assert entry(sim, 0, 1) is not None
-    assert not sim.grid.cur.ft[0, 0].to_numpy().any() and not sim.grid.cur.ft[1, 0].to_numpy().any()
+    assert not sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy().any()
+
+
+def test_pool_grows_and_keeps_history():
+    # a dense cluster needs more entries than the initial pool: it grows, histories survive
+    r = 0.001
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0, 6 * r, (60, 3))
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5)], gravity=(0, 0, 0), capacity=100,
+                     skin=0.5 * r, max_neighbors=1, precision="f64")
+    sim.add_particles([[0, 0, 0], [1.999 * r, 0, 0]], r, "m", velocity=[[0, 0.01, 0], [0, -0.01, 0]])
+    sim.run(steps=5)
+    ft = sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy()
+    assert np.abs(ft).max() > 0
+    cap0 = sim.grid.pool.cap
+    sim.add_particles(pos + [0.0, 0.0, 20 * r], r, "m")
+    sim.grid.build(sim._r_max)
+    assert sim.grid.pool.cap > cap0 and sim.grid.grows >= 1
+    assert np.array_equal(sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy(), ft)
