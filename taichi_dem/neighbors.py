@@ -5,7 +5,8 @@ Build (every time a particle has moved more than half the skin since the last bu
 1. bounding box of the active particles; cells of size ≥ 2 r_max + skin (enlarged only if the
    box would need more cells than the budget, which keeps a sparse cloud cheap and stays exact);
 2. counting sort: count per cell, serial prefix sum, scatter of particle ids;
-3. the history of every contact that holds one (nonzero spring) is set aside in a *stash*;
+3. the history of every contact that holds one (nonzero spring) is set aside in a *stash* (the
+   pool's per-entry partner buffers, free between steps);
 4. each particle i gets a row in one pool (CSR: ``start[i] .. start[i+1]``): first the walls
    within the skin (key ``wid − WALL_KEY``, negative), then every j > i with
    |x_i − x_j| < r_i + r_j + skin, sorted by j; each entry holds the tangential spring ft and
@@ -14,13 +15,14 @@ Build (every time a particle has moved more than half the skin since the last bu
 5. a *mirror* row per particle j lists the pool entries (and their owners i < j) where j is the
    partner, sorted by owner.
 
-The force pass reads a pair from both sides (i from its own row, j through its mirror row, with
-the history negated) and sums each particle's contacts in the order walls, partners j < i,
-partners j > i: fixed, so results do not depend on thread scheduling, and no atomics are needed.
+The force pass computes each pair once, by its owner i, which also writes the force and torque
+on the partner j into the entry's buffer; j then adds the buffers of its mirror row, in owner
+order. Every particle sums its contacts in a fixed order (m g, walls, partners j > i, then
+partners j < i), so results do not depend on thread scheduling, and no atomics are needed.
 
-Buffers: the pool and the stash grow (reallocated) when a build needs more entries; nothing is
-lost because the stash is filled before the pool is rewritten. The cell arrays grow when the box
-needs more cells.
+Buffers: the pool grows (reallocated) when a build needs more entries; nothing is lost because
+the stash (in the old pool) is filled before the new rows are written. The cell arrays grow when
+the box needs more cells.
 """
 
 
@@ -40,7 +42,13 @@ def _grow(needed: int, quantum: int) -> int:
 
 @ti.data_oriented
 class Pool:
-    """CSR rows of owned entries (key, ft, mr) and the mirror rows (entry, owner)."""
+    """CSR rows of owned entries (key, ft, mr), the mirror rows and the per-entry partner buffer.
+
+    ``fa``, ``fb`` (force and torque on the partner, written by the owner's force pass and read
+    back by the partner within the same step) are dead between steps; a build borrows them,
+    with ``mp`` (rebuilt last), as the stash of the histories it carries over: key in ``mp``,
+    ft in ``fa``, mr in ``fb``. The stash never needs more entries than the pool holds.
+    """
 
     def __init__(self, n_particles: int, cap: int, fp):
         self.cap = int(cap)
@@ -53,34 +61,18 @@ class Pool:
         self.key = ti.field(ti.i32, shape=self.cap + 1)
         self.ft = vec3.field(shape=self.cap + 1)  # tangential spring force on the owner [N]
         self.mr = vec3.field(shape=self.cap + 1)  # rolling spring torque on the owner [N m]
-        self.mp = ti.field(ti.i32, shape=self.cap + 1)  # mirror: pool entry
-        self.mo = ti.field(ti.i32, shape=self.cap + 1)  # mirror: its owner
+        self.mp = ti.field(ti.i32, shape=self.cap + 1)  # mirror: pool entry (build: stash key)
+        self.fa = vec3.field(shape=self.cap + 1)  # force on the partner [N] (build: stash ft)
+        self.fb = vec3.field(shape=self.cap + 1)  # torque on the partner [N m] (build: stash mr)
 
     @property
     def nbytes(self) -> int:
-        return 8 * (self.n + 1) + (self.cap + 1) * (4 + 6 * self.fsize + 8)
-
-
-@ti.data_oriented
-class Stash:
-    """Histories set aside during a build, in the old rows' order."""
-
-    def __init__(self, cap: int, fp):
-        self.cap = int(cap)
-        vec3 = ti.types.vector(3, fp)
-        self.fsize = 4 if fp == ti.f32 else 8
-        self.key = ti.field(ti.i32, shape=self.cap + 1)
-        self.ft = vec3.field(shape=self.cap + 1)
-        self.mr = vec3.field(shape=self.cap + 1)
-
-    @property
-    def nbytes(self) -> int:
-        return (self.cap + 1) * (4 + 6 * self.fsize)
+        return 8 * (self.n + 1) + (self.cap + 1) * (8 + 12 * self.fsize)
 
 
 @ti.data_oriented
 class NeighborGrid:
-    """Cell arrays, the pair pool and the stash for rebuilding it."""
+    """Cell arrays and the pair pool."""
 
     def __init__(self, state, walls, fp, skin: float, max_neighbors: int = 16):
         self.state = state
@@ -96,7 +88,6 @@ class NeighborGrid:
         # initial pool: max_neighbors / 4 entries per particle (a pair is held once: half the
         # neighbours, and about half of those touch); grows at a build that needs more
         self.pool = Pool(cap, max(64, cap * max(1, int(max_neighbors)) // 4), fp)
-        self.stash = Stash(max(64, cap), fp)
         self.cnt = ti.field(ti.i32, shape=cap)
         self.sstart = ti.field(ti.i32, shape=cap + 1)
         self.sorted_ids = ti.field(ti.i32, shape=cap)
@@ -118,8 +109,8 @@ class NeighborGrid:
 
     @property
     def nbytes(self) -> int:
-        """Bytes allocated: pool, stash, per-particle arrays and cells."""
-        return (self.pool.nbytes + self.stash.nbytes + 4 * (4 * self.state.capacity + 1)
+        """Bytes allocated: pool (stash included), per-particle arrays and cells."""
+        return (self.pool.nbytes + 4 * (4 * self.state.capacity + 1)
                 + 4 * (3 * self.n_cell_cap + 1))
 
     # -- kernels -----------------------------------------------------------------------
@@ -201,15 +192,16 @@ class NeighborGrid:
             self.cnt[i] = c
 
     @ti.kernel
-    def _stash_fill(self, n: ti.i32, L: ti.template(), S: ti.template()):
+    def _stash_fill(self, n: ti.i32, L: ti.template()):
+        # into L's own partner buffers (mp, fa, fb): other fields than the ones read
         for i in range(n):
             if self.cnt[i] > 0:
                 s = self.sstart[i]
                 for p in range(L.start[i], L.start[i + 1]):
                     if self._keep(L, p) == 1:
-                        S.key[s] = L.key[p]
-                        S.ft[s] = L.ft[p]
-                        S.mr[s] = L.mr[p]
+                        L.mp[s] = L.key[p]
+                        L.fa[s] = L.ft[p]
+                        L.fb[s] = L.mr[p]
                         s += 1
 
     @ti.func
@@ -277,6 +269,7 @@ class NeighborGrid:
 
     @ti.kernel
     def _row_fill(self, n: ti.i32, cs: ti.template(), L: ti.template(), S: ti.template()):
+        # S: the pool whose partner buffers hold the stash (L itself, or the old pool if L grew)
         for i in range(n):
             if self.state.active[i] == 1:
                 self._row(i, cs, L, True)
@@ -287,12 +280,12 @@ class NeighborGrid:
                     k = L.key[p]
                     L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
                     L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
-                    while q < q1 and S.key[q] < k:
+                    while q < q1 and S.mp[q] < k:
                         q += 1
-                    if q < q1 and S.key[q] == k:
+                    if q < q1 and S.mp[q] == k:
                         if k < 0 or self.state.fresh[k] == 0:
-                            L.ft[p] = S.ft[q]
-                            L.mr[p] = S.mr[q]
+                            L.ft[p] = S.fa[q]
+                            L.mr[p] = S.fb[q]
 
     @ti.kernel
     def _mirror_count(self, n: ti.i32, L: ti.template()):
@@ -314,20 +307,16 @@ class NeighborGrid:
                 if k >= 0:
                     s = ti.atomic_add(self.cnt[k], 1)
                     L.mp[s] = p
-                    L.mo[s] = i
         for j in range(n):
             # the fill order above depends on scheduling: sort by entry (= by owner)
             a0 = L.mstart[j]
             for a in range(a0 + 1, L.mstart[j + 1]):
                 kp = L.mp[a]
-                ko = L.mo[a]
                 b = a - 1
                 while b >= a0 and L.mp[b] > kp:
                     L.mp[b + 1] = L.mp[b]
-                    L.mo[b + 1] = L.mo[b]
                     b -= 1
                 L.mp[b + 1] = kp
-                L.mo[b + 1] = ko
 
     @ti.kernel
     def _commit(self, n: ti.i32):
@@ -362,19 +351,18 @@ class NeighborGrid:
         self._count(n, ncell, self.cell_count)
         self._prefix(ncell, self.cell_count, self.cell_start, self.cell_fill)
         self._scatter(n, self.cell_fill)
-        # set the histories aside, then rewrite the pool
-        self._stash_count(n, self.pool)
-        held = int(self._scan(n, self.cnt, self.sstart))
-        if held > self.stash.cap:
-            self.stash = Stash(_grow(held, self.quantum), self.fp)
-        self._stash_fill(n, self.pool, self.stash)
-        self._row_count(n, self.cell_start, self.pool)
-        total = int(self._scan(n, self.cnt, self.pool.start))
-        if total > self.pool.cap:
+        # set the histories aside (at most one per old entry: they fit), then rewrite the pool
+        old = self.pool
+        self._stash_count(n, old)
+        self._scan(n, self.cnt, self.sstart)
+        self._stash_fill(n, old)
+        self._row_count(n, self.cell_start, old)
+        total = int(self._scan(n, self.cnt, old.start))
+        if total > old.cap:
             self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
             self._scan(n, self.cnt, self.pool.start)
             self.grows += 1
-        self._row_fill(n, self.cell_start, self.pool, self.stash)
+        self._row_fill(n, self.cell_start, self.pool, old)
         self._mirror_count(n, self.pool)
         self._scan(n, self.cnt, self.pool.mstart)
         self._mirror_fill(n, self.pool)

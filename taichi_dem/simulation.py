@@ -4,7 +4,8 @@ One step (velocity Verlet, kick–drift–kick, for translation and rotation of 
 
     v += ½ Δt F/m,  ω += ½ Δt T/I,  x += Δt v        (kick–drift)
     rebuild neighbour lists if any particle moved more than skin/2
-    F = m g + Σ walls + Σ neighbours,  T likewise     (one kernel, per particle, no atomics)
+    F = m g + Σ walls + Σ neighbours,  T likewise     (each pair computed once, by its owner;
+                                                       summed per particle, no atomics)
     v += ½ Δt F/m,  ω += ½ Δt T/I                    (kick), then outlet discharge
 
 Second order for the conservative part; damping forces use the half-step velocity, as in
@@ -238,7 +239,7 @@ class Simulation:
     # ------------------------------------------------------------------ kernels
     @ti.func
     def _resolve_contact(self, delta, n, vi, vj, wi, wj, li, lj, r_star, m_star, i_roll, p, ft_old, mr_old, dt):
-        """Force and torque on body i from one contact, and the updated histories."""
+        """Force and torque on body i, torque on body j, from one contact; the updated histories."""
         vc = vi - vj + (li * wi + lj * wj).cross(n)
         rate = vc.dot(n)  # dδ/dt > 0 approaching (n points from i to j)
         vt = vc - rate * n
@@ -249,8 +250,10 @@ class Simulation:
         wr = wrel - wrel.dot(n) * n
         mr, mr_hist = self._rolling(wr, mr0, fn, kn, r_star, i_roll, p, dt)
         force = -fn * n + ft
-        torque = li * n.cross(ft) + mr
-        return force, torque, ft_hist, mr_hist
+        lever = n.cross(ft)
+        torque = li * lever + mr
+        torque_j = lj * lever - mr  # j feels −force at −lj n, and −mr
+        return force, torque, torque_j, ft_hist, mr_hist
 
     @ti.func
     def _wall_entry(self, i, L, p, pi, ri, dt):
@@ -272,7 +275,7 @@ class Simulation:
             m = st.mass[i]
             p_ = self.pair[st.material[i], self.wall_mat[wid]]
             zero = ti.Vector([0.0, 0.0, 0.0])
-            f, t, fh, mh = self._resolve_contact(
+            f, t, tj, fh, mh = self._resolve_contact(
                 d, nv, st.vel[i], zero, st.omega[i], zero, ri - d, 0.0, ri, m,
                 st.inertia[i] + m * ri * ri, p_, L.ft[p], L.mr[p], dt)
             L.ft[p] = fh
@@ -296,11 +299,13 @@ class Simulation:
 
     @ti.func
     def _pair(self, i, j, pi, ri, ft_old, mr_old, dt):
-        """Contact of i with particle j, from i's side: (touching, force, torque, ft_new, mr_new)."""
+        """Contact of i with particle j: (touching, force on i, torque on i, torque on j, ft_new,
+        mr_new); j feels −force."""
         st = self.particles
         touching = 0
         df = ti.Vector([0.0, 0.0, 0.0])
         dm = ti.Vector([0.0, 0.0, 0.0])
+        dmj = ti.Vector([0.0, 0.0, 0.0])
         fh = ti.Vector([0.0, 0.0, 0.0])
         mh = ti.Vector([0.0, 0.0, 0.0])
         if st.active[j] == 1:
@@ -313,60 +318,60 @@ class Simulation:
                 nv = dvec / dist
                 mi = st.mass[i]
                 mj = st.mass[j]
-                # symmetric expressions: the (j, i) evaluation gives exactly the opposite force
                 r_star = ri * rj / (ri + rj)
                 m_star = mi * mj / (mi + mj)
                 ii = st.inertia[i] + mi * ri * ri
                 ij = st.inertia[j] + mj * rj * rj
                 i_roll = ii * ij / (ii + ij)
                 p = self.pair[st.material[i], st.material[j]]
-                df, dm, fh, mh = self._resolve_contact(
+                df, dm, dmj, fh, mh = self._resolve_contact(
                     delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
                     ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
                     ft_old, mr_old, dt)
-        return touching, df, dm, fh, mh
+        return touching, df, dm, dmj, fh, mh
 
     @ti.func
-    def _forces_a(self, i, L, dt):
-        """First half of i's forces: m g + walls + partners j < i (held by j: read, not written)."""
+    def _forces_own(self, i, L, dt):
+        """Pass 1 for particle i: m g + walls + its own row's partners j > i, each pair computed
+        here once; the partner's share goes to the entry's buffer (fa, fb)."""
         st = self.particles
-        f = st.mass[i] * self.gravity[None]
-        t = ti.Vector([0.0, 0.0, 0.0])
-        pi = st.pos[i]
-        ri = st.radius[i]
-        df, dm = self._walls_i(i, L, pi, ri, dt)
-        f += df
-        t += dm
-        for q in range(L.mstart[i], L.mstart[i + 1]):
-            e = L.mp[q]
-            # the owner's history is the opposite of what i feels
-            touching, df2, dm2, fh, mh = self._pair(i, L.mo[q], pi, ri, -L.ft[e], -L.mr[e], dt)
-            if touching == 1:
-                f += df2
-                t += dm2
-        st.force[i] = f
-        st.torque[i] = t
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        if st.active[i] == 1:
+            f = st.mass[i] * self.gravity[None]
+            t = ti.Vector([0.0, 0.0, 0.0])
+            pi = st.pos[i]
+            ri = st.radius[i]
+            df, dm = self._walls_i(i, L, pi, ri, dt)
+            f += df
+            t += dm
+            for p in range(L.start[i], L.start[i + 1]):
+                j = L.key[p]
+                if j >= 0:
+                    touching, df2, dm2, dmj, fh, mh = self._pair(i, j, pi, ri, L.ft[p], L.mr[p], dt)
+                    L.ft[p] = fh  # zero when the contact is open: history dropped
+                    L.mr[p] = mh
+                    L.fa[p] = -df2
+                    L.fb[p] = dmj
+                    if touching == 1:
+                        f += df2
+                        t += dm2
+            st.force[i] = f
+            st.torque[i] = t
+        else:  # a particle removed since the build may still be in its partners' mirror rows
+            for p in range(L.start[i], L.start[i + 1]):
+                L.fa[p] = zero
+                L.fb[p] = zero
 
     @ti.func
-    def _forces_b(self, i, L, dt):
-        """Second half: partners j > i, whose histories i holds (and updates)."""
+    def _forces_mirror(self, i, L):
+        """Pass 2 for particle i: add the pairs held by partners j < i, in owner order."""
         st = self.particles
         f = st.force[i]
         t = st.torque[i]
-        pi = st.pos[i]
-        ri = st.radius[i]
-        for p in range(L.start[i], L.start[i + 1]):
-            j = L.key[p]
-            if j >= 0:
-                touching, df, dm, fh, mh = self._pair(i, j, pi, ri, L.ft[p], L.mr[p], dt)
-                if touching == 1:
-                    L.ft[p] = fh
-                    L.mr[p] = mh
-                    f += df
-                    t += dm
-                else:  # contact open: history dropped
-                    L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
-                    L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
+        for q in range(L.mstart[i], L.mstart[i + 1]):
+            e = L.mp[q]
+            f += L.fa[e]
+            t += L.fb[e]
         st.force[i] = f
         st.torque[i] = t
 
@@ -404,25 +409,24 @@ class Simulation:
 
     @ti.kernel
     def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32):
-        # three parallel loops = three launches inside one kernel call; forces_only=1 evaluates
-        # the forces of the current state with zero history increment (run set-up)
+        # three parallel loops = three launches inside one kernel call (kick–drift; owners'
+        # pairs; mirror sums + kick); forces_only=1 evaluates the forces of the current state
+        # with zero history increment (run set-up)
         # every loop at the kernel's top level: a loop inside an `if` would run serially
         for i in range(n):
             if forces_only == 0 and self.particles.active[i] == 1:
                 self._kick_drift_i(i, dt)
         for i in range(n):
-            if self.particles.active[i] == 1:
-                self._forces_a(i, L, dt * (1 - forces_only))
-        for i in range(n):
-            if self.particles.active[i] == 1:
-                self._forces_b(i, L, dt * (1 - forces_only))
+            self._forces_own(i, L, dt * (1 - forces_only))
         self.disp[0] = 0.0
         self.disp[1] = 0.0
         for i in range(n):
-            if forces_only == 0 and self.particles.active[i] == 1:
-                d_now, d_next = self._kick_end_i(i, dt, t_now)
-                ti.atomic_max(self.disp[0], d_now)
-                ti.atomic_max(self.disp[1], d_next)
+            if self.particles.active[i] == 1:
+                self._forces_mirror(i, L)
+                if forces_only == 0:
+                    d_now, d_next = self._kick_end_i(i, dt, t_now)
+                    ti.atomic_max(self.disp[0], d_now)
+                    ti.atomic_max(self.disp[1], d_next)
 
     @ti.kernel
     def _steps_serial(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
@@ -438,17 +442,14 @@ class Simulation:
                     if self.particles.active[i] == 1:
                         self._kick_drift_i(i, dt)
             for i in range(n):
-                if self.particles.active[i] == 1:
-                    self._forces_a(i, L, dt * (1 - forces_only))
-            for i in range(n):
-                if self.particles.active[i] == 1:
-                    self._forces_b(i, L, dt * (1 - forces_only))
+                self._forces_own(i, L, dt * (1 - forces_only))
             d_now_max = 0.0
             d_next_max = 0.0
-            if forces_only == 0:
-                t_now = t0 + ti.cast(s + 1, ti.f64) * dt
-                for i in range(n):
-                    if self.particles.active[i] == 1:
+            t_now = t0 + ti.cast(s + 1, ti.f64) * dt
+            for i in range(n):
+                if self.particles.active[i] == 1:
+                    self._forces_mirror(i, L)
+                    if forces_only == 0:
                         d_now, d_next = self._kick_end_i(i, dt, t_now)
                         d_now_max = ti.max(d_now_max, d_now)
                         d_next_max = ti.max(d_next_max, d_next)
