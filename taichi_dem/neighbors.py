@@ -10,10 +10,12 @@ Build (every time a particle has moved more than half the skin since the last bu
 4. each particle i gets a row in one pool (CSR: ``start[i] .. start[i+1]``): first the walls
    within the skin (key ``wid − WALL_KEY``, negative), then every j > i with
    |x_i − x_j| < r_i + r_j + skin, sorted by j; each entry holds the tangential spring ft and
-   the rolling spring mr *as felt by i* (the partner feels exactly −ft, −mr). History comes back
+   the rolling spring mr *as felt by i* (the partner feels exactly −ft, −mr). One sweep over
+   the cells finds the rows (into a scratch array, each row where an atomic cursor put it), a
+   scan gives the CSR offsets, and a placing pass copies the rows there; history comes back
    from the stash by key, except for pairs with a particle added since (``fresh``);
-5. a *mirror* row per particle j lists the pool entries (and their owners i < j) where j is the
-   partner, sorted by owner.
+5. a *mirror* row per particle j lists the pool entries where j is the partner, sorted by
+   owner.
 
 The force pass computes each pair once, by its owner i, which also writes the force and torque
 on the partner j into the entry's buffer; j then adds the buffers of its mirror row, in owner
@@ -62,12 +64,13 @@ class Pool:
         self.ft = vec3.field(shape=self.cap + 1)  # tangential spring force on the owner [N]
         self.mr = vec3.field(shape=self.cap + 1)  # rolling spring torque on the owner [N m]
         self.mp = ti.field(ti.i32, shape=self.cap + 1)  # mirror: pool entry (build: stash key)
+        self.tmp = ti.field(ti.i32, shape=self.cap + 1)  # build: rows as the sweep wrote them
         self.fa = vec3.field(shape=self.cap + 1)  # force on the partner [N] (build: stash ft)
         self.fb = vec3.field(shape=self.cap + 1)  # torque on the partner [N m] (build: stash mr)
 
     @property
     def nbytes(self) -> int:
-        return 8 * (self.n + 1) + (self.cap + 1) * (8 + 12 * self.fsize)
+        return 8 * (self.n + 1) + (self.cap + 1) * (12 + 12 * self.fsize)
 
 
 @ti.data_oriented
@@ -92,6 +95,10 @@ class NeighborGrid:
         self.sstart = ti.field(ti.i32, shape=cap + 1)
         self.sorted_ids = ti.field(ti.i32, shape=cap)
         self.cell_of = ti.field(ti.i32, shape=cap)
+        self.tpos = ti.field(ti.i32, shape=cap)  # where the sweep put each row in Pool.tmp
+        self.cursor = ti.field(ti.i32, shape=())
+        self.needed = ti.field(ti.i32, shape=())  # longest row of the last sweep
+        self.k_row = 32  # local array of the sweep (compile-time size, grows)
         self.lo = ti.Vector.field(3, fp, shape=())
         self.hi = ti.Vector.field(3, fp, shape=())
         self.cell_size = ti.field(fp, shape=())
@@ -110,7 +117,7 @@ class NeighborGrid:
     @property
     def nbytes(self) -> int:
         """Bytes allocated: pool (stash included), per-particle arrays and cells."""
-        return (self.pool.nbytes + 4 * (4 * self.state.capacity + 1)
+        return (self.pool.nbytes + 4 * (5 * self.state.capacity + 1)
                 + 4 * (3 * self.n_cell_cap + 1))
 
     # -- kernels -----------------------------------------------------------------------
@@ -220,64 +227,70 @@ class NeighborGrid:
         # position, so a wall beyond the reach cannot be touched before the next build
         return ti.select(d > -self.reach_f[None], 1, 0)
 
-    @ti.func
-    def _row(self, i, cs, L, write: ti.template()):
-        """Count (write=False) or write the owned entries of particle i; returns the count."""
-        pi = self.state.pos[i]
-        ri = self.state.radius[i]
-        c = 0
-        p0 = 0
-        if ti.static(write):
-            p0 = L.start[i]
-        for k in range(self.walls.count):
-            if self._wall_near(k, pi, ri) == 1:
-                if ti.static(write):
-                    L.key[p0 + c] = k - WALL_KEY
-                c += 1
-        w = c
-        ci = self.cell_coord(pi)
-        for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
-            cc = ci + ti.Vector([dx, dy, dz])
-            if all(cc >= 0) and all(cc < self.dims[None]):
-                cid = self.cell_id(cc)
-                for s in range(cs[cid], cs[cid + 1]):
-                    j = self.sorted_ids[s]
-                    if j > i:
-                        cut = ri + self.state.radius[j] + self.skin_f[None]
-                        if (self.state.pos[j] - pi).norm_sqr() < cut * cut:
-                            if ti.static(write):
-                                L.key[p0 + c] = j
-                            c += 1
-        if ti.static(write):
-            # insertion sort of the partners by id: a fixed summation order makes runs reproducible
-            for a in range(p0 + w + 1, p0 + c):
-                key = L.key[a]
-                b = a - 1
-                while b >= p0 + w and L.key[b] > key:
-                    L.key[b + 1] = L.key[b]
-                    b -= 1
-                L.key[b + 1] = key
-        return c
-
     @ti.kernel
-    def _row_count(self, n: ti.i32, cs: ti.template(), L: ti.template()):
+    def _sweep(self, n: ti.i32, cs: ti.template(), L: ti.template(), K: ti.template()):
+        """The one pass over the cells: each particle's row (walls within the reach, then every
+        j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of K ids
+        and copied to ``L.tmp`` at a place reserved with an atomic cursor (the place does not
+        matter: the rows are put in particle order by :meth:`_place`). Rows longer than K, or a
+        pool too small for all, are only counted; the host then grows and sweeps again."""
+        self.cursor[None] = 0
+        self.needed[None] = 0
         for i in range(n):
             c = 0
             if self.state.active[i] == 1:
-                c = self._row(i, cs, L, False)
+                buf = ti.Vector([0] * K, dt=ti.i32)
+                pi = self.state.pos[i]
+                ri = self.state.radius[i]
+                for k in range(self.walls.count):
+                    buf[ti.min(c, K - 1)] = k - WALL_KEY
+                    c += self._wall_near(k, pi, ri)
+                w = c
+                ci = self.cell_coord(pi)
+                skin = self.skin_f[None]
+                for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
+                    cc = ci + ti.Vector([dx, dy, dz])
+                    if all(cc >= 0) and all(cc < self.dims[None]):
+                        cid = self.cell_id(cc)
+                        for s in range(cs[cid], cs[cid + 1]):
+                            # branch-free: j > i is a coin toss the branch predictor loses
+                            j = self.sorted_ids[s]
+                            cut = ri + self.state.radius[j] + skin
+                            near = (j > i) & ((self.state.pos[j] - pi).norm_sqr() < cut * cut)
+                            buf[ti.min(c, K - 1)] = j
+                            c += ti.select(near, 1, 0)
+                ti.atomic_max(self.needed[None], c)
+                if c <= K:
+                    # insertion sort of the partners by id: a fixed summation order
+                    for a in range(w + 1, c):
+                        key = buf[a]
+                        b = a - 1
+                        while b >= w:
+                            if buf[b] <= key:
+                                break
+                            buf[b + 1] = buf[b]
+                            b -= 1
+                        buf[b + 1] = key
+                    at = ti.atomic_add(self.cursor[None], c)
+                    self.tpos[i] = at
+                    if at + c <= L.cap:
+                        for a in range(c):
+                            L.tmp[at + a] = buf[a]
             self.cnt[i] = c
 
     @ti.kernel
-    def _row_fill(self, n: ti.i32, cs: ti.template(), L: ti.template(), S: ti.template()):
+    def _place(self, n: ti.i32, L: ti.template(), S: ti.template()):
         # S: the pool whose partner buffers hold the stash (L itself, or the old pool if L grew)
         for i in range(n):
             if self.state.active[i] == 1:
-                self._row(i, cs, L, True)
-                # carry history by key (old and new rows both sorted: one merge pass)
+                # rows into particle order; history carried by key (old and new rows both sorted:
+                # one merge pass)
+                at = self.tpos[i] - L.start[i]
                 q = self.sstart[i]
                 q1 = self.sstart[i + 1]
                 for p in range(L.start[i], L.start[i + 1]):
-                    k = L.key[p]
+                    k = L.tmp[at + p]
+                    L.key[p] = k
                     L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
                     L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
                     while q < q1 and S.mp[q] < k:
@@ -356,13 +369,18 @@ class NeighborGrid:
         self._stash_count(n, old)
         self._scan(n, self.cnt, self.sstart)
         self._stash_fill(n, old)
-        self._row_count(n, self.cell_start, old)
-        total = int(self._scan(n, self.cnt, old.start))
-        if total > old.cap:
-            self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
-            self._scan(n, self.cnt, self.pool.start)
-            self.grows += 1
-        self._row_fill(n, self.cell_start, self.pool, old)
+        while True:
+            self._sweep(n, self.cell_start, self.pool, self.k_row)
+            need, total = int(self.needed[None]), int(self.cursor[None])
+            if need <= self.k_row and total <= self.pool.cap:
+                break
+            if need > self.k_row:  # a longer row than the local array holds: recompile, larger
+                self.k_row = 16 * int(math.ceil(1.25 * need / 16))
+            if total > self.pool.cap:  # the stash stays in the old pool
+                self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
+                self.grows += 1
+        self._scan(n, self.cnt, self.pool.start)
+        self._place(n, self.pool, old)
         self._mirror_count(n, self.pool)
         self._scan(n, self.cnt, self.pool.mstart)
         self._mirror_fill(n, self.pool)
