@@ -727,7 +727,7 @@ class Simulation:
         return self.particles.count()
 
     def memory_bytes_per_particle(self) -> int:
-        """State + neighbour grid + contact history (pair pool, stash), bytes allocated per particle slot."""
+        """State + neighbour grid + contact history (pair pool, stash included), bytes allocated per particle slot."""
         grid = self.grid.nbytes if self.grid is not None else 0
         return ParticleState.BYTES_PER_PARTICLE[self.precision] + int(math.ceil(grid / self.capacity))
 

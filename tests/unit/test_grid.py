@@ -100,3 +100,20 @@ def test_pool_grows_and_keeps_history():
     sim.grid.build(sim._r_max)
     assert sim.grid.pool.cap > cap0 and sim.grid.grows >= 1
     assert np.array_equal(sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy(), ft)
+
+
+def test_long_rows_grow_the_sweep_buffer():
+    # a big sphere among many small ones has more partners than the sweep's first local array
+    reset()
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(60, 3))
+    small = u / np.linalg.norm(u, axis=1)[:, None] * rng.uniform(0.0056, 0.0075, (60, 1))
+    pos = np.vstack([[0.0, 0.0, 0.0], small])
+    rad = np.r_[0.005, np.full(len(small), 0.001)]
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.3)], gravity=(0, 0, 0), capacity=len(pos),
+                     skin=0.002, precision="f64")
+    sim.add_particles(pos, rad, "m")
+    k0 = 32
+    sim._setup()
+    assert sim.grid.k_row > k0
+    assert sim.grid.pairs_numpy() == brute_force(pos, rad, 0.002)
