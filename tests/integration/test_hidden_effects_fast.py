@@ -51,9 +51,9 @@ SLIDE = [{"name": f"t_slide_{ang}", "quantity": "rolling_time", "unit": "s", "ex
 # velocity boxes over the whole rig width, above and below the tube row (x, z in mm; tubes at z 80-98)
 BOX = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
 DIS = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
-        "setup": {"discharge_s": 1.0}}] + [
+        "setup": {"discharge_s": 0.6}}] + [
     {"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
-     "setup": {"discharge_s": 1.0, "x_mm": x, "z_mm": z, "layer": lay}}
+     "setup": {"discharge_s": 0.6, "x_mm": x, "z_mm": z, "layer": lay}}
     for b, (x, z) in BOX.items() for lay in ("wall", "bulk")]
 REL_SIGMA = {"rolling_time": 0.015, "mass_flow": 0.02, "velocity": 0.025}  # "measurement" noise
 
@@ -83,9 +83,9 @@ def gen_cache():
     return EvalCache({})  # the data generation's own runs, never seen by diagnose
 
 
-def run(observables, hidden, seed, cache, gen_cache):
+def run(observables, hidden, seed, cache, gen_cache, budget=2):
     return diagnose(synthetic(observables, hidden, seed, gen_cache), BASE, size="small", seed=DIAG_SEED,
-                    budget_per_candidate=3, cache=cache)
+                    budget_per_candidate=budget, cache=cache)
 
 
 def check(r, name):
@@ -109,7 +109,7 @@ def test_hidden_rolling_resistance(cache, gen_cache):
 
 
 def test_hidden_glass_wall_friction(cache, gen_cache):
-    r = run(ROLL + SLIDE, {"particle_glass.friction": 0.15}, 22, cache, gen_cache)
+    r = run(ROLL + SLIDE, {"particle_glass.friction": 0.15}, 22, cache, gen_cache, budget=3)
     check(r, "glass_wall_friction")
     assert r["candidates"][0]["parameters"]["particle_glass.friction"]["value"] == pytest.approx(0.15, abs=0.03)
 
