@@ -12,14 +12,15 @@ Observables, size "small", and why each hidden effect has a signature:
 * slide: the same V of two plates in glass, 500 mm at 45° and 55°, where the sphere slides
   (tan θ > 3.18 μ) with a = g (sin θ − √2 μ cos θ): an inclined-plane wall-friction test. Hidden glass
   friction 0.15 (vs 0.268) shortens both; only glass friction acts on glass and not on the steel bar.
-* discharge: the mini rig (0.3 s settling, 1.0 s discharge): mass flow and the glass-wall and bulk
+* discharge: the mini rig (0.3 s settling, 0.5 s discharge): mass flow and the glass-wall and bulk
   velocities in two boxes spanning the rig's width above and below the tubes, each with the run's
   batch-mean error as σ_pred. Hidden outlet 2 mm wider than nominal raises the flow and every velocity
   together (Beverloo).
-None of the hidden values is on the candidates' 3-point grids (baseline value and both bounds, or from a
-baseline at a bound to the far one), whose responses are computed once per set layout and shared through a
-module-scoped cache: 11 discharge runs and a few dozen single-sphere runs for diagnosis, 2 discharge runs for
-the data (control and outlet).
+None of the hidden values is on the candidates' grids, whose responses are computed once per set layout and
+shared through a module-scoped cache. Grids have 2 points (the baseline and the far bound; rolling times as
+1/t² and flows as Q^(2/3) are linear in μr and in the outlet width) except for the glass set, which needs
+3 to see the side below the baseline friction. Cost: 6 discharge runs and a few dozen single-sphere runs for
+diagnosis, 1 discharge run for the data (outlet; the control's data are the baseline's own runs plus noise).
 
 Tried and NOT used, see the closing note of issue 4: glass friction through the mini discharge's wall/bulk
 velocities. Its signal (wall/bulk velocity ratio +12 % at μ 0.10) is real, but the flow LEVEL of a 1 s
@@ -51,9 +52,9 @@ SLIDE = [{"name": f"t_slide_{ang}", "quantity": "rolling_time", "unit": "s", "ex
 # velocity boxes over the whole rig width, above and below the tube row (x, z in mm; tubes at z 80-98)
 BOX = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
 DIS = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
-        "setup": {"discharge_s": 0.6}}] + [
+        "setup": {"discharge_s": 0.5}}] + [
     {"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
-     "setup": {"discharge_s": 0.6, "x_mm": x, "z_mm": z, "layer": lay}}
+     "setup": {"discharge_s": 0.5, "x_mm": x, "z_mm": z, "layer": lay}}
     for b, (x, z) in BOX.items() for lay in ("wall", "bulk")]
 REL_SIGMA = {"rolling_time": 0.015, "mass_flow": 0.02, "velocity": 0.025}  # "measurement" noise
 
@@ -98,7 +99,8 @@ def check(r, name):
 
 
 def test_control_needs_no_cause(cache, gen_cache):
-    r = run(ROLL + DIS, {}, 20, cache, gen_cache)
+    # nothing is hidden, so the data may come from the diagnosis' own cache: the same runs, plus noise
+    r = run(ROLL + DIS, {}, 20, cache, cache)
     assert r["cause"]["status"] == "no cause needed", r["baseline"]
 
 
