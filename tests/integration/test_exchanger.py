@@ -24,7 +24,7 @@ def test_mass_flow_does_not_depend_on_reduced_stiffness(tmp_path):
     # 14 mm slot (3.5 d) instead of the preset's 12 mm (3 d): a 3 d slot can jam on a chance arch (seen once
     # at 4e-4 after a change of summation order: 15 particles out, then none), which is no stiffness effect
     for scale in (1e-4, 4e-4):
-        cfg = mini(outlet_width_mm=14.0).replace(model={"stiffness_scale": scale})
+        cfg = mini(outlet_width_mm=14.0, discharge_s=0.5).replace(model={"stiffness_scale": scale})
         s = run_exchanger(cfg, tmp_path / f"k{scale:g}")
         assert s["status"] == "ok" and s["steady"]["detected"]
         q[scale] = s["steady"]["mass_flow_gps"]

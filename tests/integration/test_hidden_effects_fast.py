@@ -12,7 +12,7 @@ Observables, size "small", and why each hidden effect has a signature:
 * slide: the same V of two plates in glass, 500 mm at 45° and 55°, where the sphere slides
   (tan θ > 3.18 μ) with a = g (sin θ − √2 μ cos θ): an inclined-plane wall-friction test. Hidden glass
   friction 0.15 (vs 0.268) shortens both; only glass friction acts on glass and not on the steel bar.
-* discharge: the mini rig (0.3 s settling, 0.5 s discharge): mass flow and the glass-wall and bulk
+* discharge: the mini rig (0.3 s settling, 0.4 s discharge): mass flow and the glass-wall and bulk
   velocities in two boxes spanning the rig's width above and below the tubes, each with the run's
   batch-mean error as σ_pred. Hidden outlet 2 mm wider than nominal raises the flow and every velocity
   together (Beverloo).
@@ -52,9 +52,9 @@ SLIDE = [{"name": f"t_slide_{ang}", "quantity": "rolling_time", "unit": "s", "ex
 # velocity boxes over the whole rig width, above and below the tube row (x, z in mm; tubes at z 80-98)
 BOX = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
 DIS = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
-        "setup": {"discharge_s": 0.5}}] + [
+        "setup": {"discharge_s": 0.4}}] + [
     {"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
-     "setup": {"discharge_s": 0.5, "x_mm": x, "z_mm": z, "layer": lay}}
+     "setup": {"discharge_s": 0.4, "x_mm": x, "z_mm": z, "layer": lay}}
     for b, (x, z) in BOX.items() for lay in ("wall", "bulk")]
 REL_SIGMA = {"rolling_time": 0.015, "mass_flow": 0.02, "velocity": 0.025}  # "measurement" noise
 
