@@ -287,7 +287,7 @@ def acted_names(cand: Candidate, ms) -> list[str]:
 
 def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed: int, cache: EvalCache,
                        experiments, n_points: int, meas: dict, penalty: float = PENALTY,
-                       off: list[str] | None = None, base_pred: dict | None = None,
+                       base_pred: dict | None = None,
                        err_floor: dict | None = None) -> dict:
     """Grid responses, leave-one-out held-out errors, full fit and score of one candidate (see module doc).
 
@@ -306,18 +306,18 @@ def evaluate_candidate(cand: Candidate, ms, model: dict | None, size: str, seed:
     base = predict(ms, model, None, size, seed, cache, experiments, names=fixed) if fixed else {}
     for idx in itertools.product(*(range(s) for s in shape)):
         vals = {p: PARAMETERS[p].from_u(axes[i][idx[i]]) for i, p in enumerate(cand.params)}
-        m, k = apply(model, None, vals)
-        try:
-            pred = dict(base, **predict(ms, m, k, size, seed, cache, experiments, names=acted))
-        except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
-            if all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9,
-                                abs_tol=1e-12) for p in cand.params):
-                raise  # the baseline itself failed
-            pred = dict(base, **{n: math.nan for n in acted})
         at_base = all(math.isclose(vals[p], PARAMETERS[p].clip(current_value(p, model)), rel_tol=1e-9,
                                    abs_tol=1e-12) for p in cand.params)
+        m, k = apply(model, None, vals)
         if at_base and base_pred is not None:
-            pred = base_pred
+            pred = base_pred  # the replicate mean, already run
+        else:
+            try:
+                pred = dict(base, **predict(ms, m, k, size, seed, cache, experiments, names=acted))
+            except Exception:  # noqa: BLE001  (a failed simulation at a grid point: that response is unknown)
+                if at_base:
+                    raise  # the baseline itself failed
+                pred = dict(base, **{n: math.nan for n in acted})
         for n in names:
             values[n][idx] = pred[n]
             e = float(pred.get(n + ".err", 0.0))
@@ -425,7 +425,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                                     f"observables): the baseline is consistent with the data"}
     else:
         res = [evaluate_candidate(c, ms, model, size, seed, cache, experiments, budget_per_candidate, meas,
-                                  penalty, off, base_pred=pred0 if replicates > 1 else None, err_floor=floor)
+                                  penalty, base_pred=pred0 if replicates > 1 else None, err_floor=floor)
                for c in cands if acted_names(c, ms)]
         res.sort(key=lambda r: r["score"])
         out["candidates"] = res
