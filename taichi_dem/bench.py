@@ -8,9 +8,11 @@ Cases
 
 Only simulation steps are timed (``Simulation.run``); filling, recycling insertions and the
 set-up before the timed window are not. Per-phase times come from separate timed passes of each
-phase's kernel over the same state: neighbour build (amortised per step), walls, contacts
-(forces minus walls), integration (whole step minus forces), sensors (one sample, per step at
-the default sensor interval). Compile/warm-up is the wall time of the first step of a fresh
+phase's kernel over the same state, one multi-threaded launch per phase (the "parallel" scheme,
+launch cost included): neighbour build (amortised per step), walls, contacts (forces minus
+walls), integration (whole step minus forces), sensors (one sample, per step at the default
+sensor interval); ``step_multi_ms`` is a step of the run's own execution mode (serial or
+threads: 10 steps per launch). Compile/warm-up is the wall time of the first step of a fresh
 Simulation, reported apart.
 """
 
@@ -41,16 +43,25 @@ def _timed(fn, reps):
 
 def _phase_times(sim, reps=20) -> dict:
     n, L, dt = sim.particles.high, sim.grid.pool, sim.dt
-    step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0), reps) if not sim.serial else float("nan")
-    forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1), reps) if not sim.serial else float("nan")
+    step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0, 1.0, 1.0), reps)
+    forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1, 1.0, 1.0), reps)
     walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
     build = _timed(lambda: sim.grid.build(sim._r_max), max(3, reps // 4))
-    return {"step_ms": 1e3 * step, "forces_ms": 1e3 * forces, "walls_ms": 1e3 * walls,
+    # the multi-step kernel of the run's own mode, 10 steps a launch (no early stop; timing only)
+    if sim.execution == "serial":
+        multi = _timed(lambda: sim._steps_serial(n, L, dt, sim.time, 10, 1e9, 0), max(2, reps // 4)) / 10
+    elif sim.execution == "threads":
+        sim._split_rows(n, L, sim.n_threads)
+        multi = _timed(lambda: sim._steps_threads(n, L, dt, sim.time, 10, 1e9, sim.n_threads), max(2, reps // 4)) / 10
+    else:
+        multi = step
+    return {"step_multi_ms": 1e3 * multi, "step_ms": 1e3 * step, "forces_ms": 1e3 * forces, "walls_ms": 1e3 * walls,
             "contacts_ms": 1e3 * (forces - walls), "integrate_ms": 1e3 * (step - forces), "build_ms": 1e3 * build}
 
 
 def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | None = None,
-                    precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15) -> dict:
+                    precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15,
+                    execution: str = "auto") -> dict:
     """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling."""
     from taichi_dem import runtime
     from taichi_dem.config import load_config
@@ -60,7 +71,7 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     runtime.reset()
     runtime.ensure(arch, precision, threads)
     cfg = load_config(overrides={"run": {"geometry": preset, "seed": BENCH_SEED, "arch": arch, "precision": precision,
-                                         "settle_s": settle_s, "discharge_s": 0.0},
+                                         "execution": execution, "settle_s": settle_s, "discharge_s": 0.0},
                                  "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.05}})
     import tempfile
 
@@ -114,7 +125,7 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
 
 
 def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int = 100, arch: str = "cpu",
-                  threads: int | None = None, precision: str = "f32") -> list[dict]:
+                  threads: int | None = None, precision: str = "f32", execution: str = "auto") -> list[dict]:
     """A simple-cubic bed (touching neighbours, 6 contacts each) in a box, for each N."""
     from taichi_dem import Interaction, Material, Plane, Simulation, runtime
 
@@ -135,7 +146,7 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
         t0 = time.perf_counter()
         sim = Simulation([bead, steel], [Interaction("bead", "bead", 0.5, 0.268, 0.001),
                                          Interaction("bead", "steel", 0.5, 0.268, 0.001)],
-                         walls=w, capacity=n, arch=arch, precision=precision, threads=threads, execution="parallel")
+                         walls=w, capacity=n, arch=arch, precision=precision, threads=threads, execution=execution)
         sim.add_particles(pos, 0.5 * d, "bead")
         sim.run(steps=1)
         compile_s = time.perf_counter() - t0
@@ -163,7 +174,9 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra
         "compile_warmup_s": compile_s,
         "arch": runtime.actual_arch(),
         "precision": sim.precision,
-        "threads": threads if threads is not None else os.cpu_count(),
+        "threads": sim.n_threads if sim.execution == "threads" else (
+            1 if sim.execution == "serial" else (threads if threads is not None else os.cpu_count())),
+        "execution": sim.execution,
         "dt_s": sim.dt,
         "kernel_ms": {k: round(v, 4) for k, v in phases.items()},
         "host": platform.node(),

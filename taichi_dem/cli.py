@@ -198,6 +198,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
           "10000,20000,50000,100000,200000",
           precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
           json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
+          execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
           arch: ArchOpt = None):
     """Benchmark standard cases (fixed seeds); times only simulation steps."""
     from rich.console import Console
@@ -213,9 +214,10 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
     for n in names:
         if n == "scaling":
             results += B.bench_scaling([int(v) for v in _floats(sizes, "--sizes")], steps=max(20, steps // 4),
-                                       arch=arch or "cpu", threads=threads, precision=precision)
+                                       arch=arch or "cpu", threads=threads, precision=precision, execution=execution)
         else:
-            results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision))
+            results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision,
+                                             execution=execution))
     t = Table(title="tdem bench")
     for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
                 "threads", "mass flow g/s"):

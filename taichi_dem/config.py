@@ -130,6 +130,7 @@ class RunSection:
     seed: int = 1
     arch: str = "cpu"
     precision: str = "f32"
+    execution: str = "auto"
     fill: str = "lattice"
     settle_s: float = 0.6
     discharge_s: float = 3.0
@@ -143,6 +144,8 @@ class RunSection:
         _check(self.fill in ("lattice", "pour"), f"run.fill must be 'lattice' or 'pour', got {self.fill!r}")
         _check(self.arch in ("cpu", "cuda", "vulkan", "metal", "gpu"), f"run.arch unknown: {self.arch!r}")
         _check(self.precision in ("f32", "f64"), f"run.precision must be 'f32' or 'f64', got {self.precision!r}")
+        _check(self.execution in ("auto", "serial", "threads", "parallel"),
+               f"run.execution must be 'auto', 'serial', 'threads' or 'parallel', got {self.execution!r}")
         for k in ("settle_s", "discharge_s", "recycle_interval_s", "jam_time_s"):
             _check(getattr(self, k) >= 0, f"run.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")

@@ -133,7 +133,7 @@ class ExchangerRun:
         self.capacity = cfg.run.max_particles or self._estimate_capacity()
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
-                              domain=self.domain, check_interval=200)
+                              domain=self.domain, check_interval=200, execution=cfg.run.execution)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
         self.st = RunState()
         self.st.t_insert = np.zeros(self.capacity)

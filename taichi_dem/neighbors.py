@@ -77,8 +77,9 @@ class Pool:
 class NeighborGrid:
     """Cell arrays and the pair pool."""
 
-    def __init__(self, state, walls, fp, skin: float, max_neighbors: int = 16):
+    def __init__(self, state, walls, fp, skin: float, max_neighbors: int = 16, serial: bool = False):
         self.state = state
+        self.serial = bool(serial)  # every build loop on one thread (no thread-pool launches)
         self.walls = walls
         self.fp = fp
         self.skin = float(skin)
@@ -122,10 +123,12 @@ class NeighborGrid:
 
     # -- kernels -----------------------------------------------------------------------
     @ti.kernel
-    def _bbox(self, n: ti.i32):
+    def _bbox(self, n: ti.i32, ser: ti.template()):
         big = 1e30
         self.lo[None] = ti.Vector([big, big, big])
         self.hi[None] = ti.Vector([-big, -big, -big])
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
                 ti.atomic_min(self.lo[None], self.state.pos[i])
@@ -142,9 +145,13 @@ class NeighborGrid:
         return c[0] + d[0] * (c[1] + d[1] * c[2])
 
     @ti.kernel
-    def _count(self, n: ti.i32, ncell: ti.i32, cc: ti.template()):
+    def _count(self, n: ti.i32, ncell: ti.i32, cc: ti.template(), ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for c in range(ncell):
             cc[c] = 0
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
                 c = self.cell_id(self.cell_coord(self.state.pos[i]))
@@ -168,7 +175,9 @@ class NeighborGrid:
         return out[n]
 
     @ti.kernel
-    def _scatter(self, n: ti.i32, cf: ti.template()):
+    def _scatter(self, n: ti.i32, cf: ti.template(), ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
                 slot = ti.atomic_add(cf[self.cell_of[i]], 1)
@@ -190,7 +199,9 @@ class NeighborGrid:
         return nz
 
     @ti.kernel
-    def _stash_count(self, n: ti.i32, L: ti.template()):
+    def _stash_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             c = 0
             if self.state.active[i] == 1 and self.state.fresh[i] == 0:
@@ -199,8 +210,10 @@ class NeighborGrid:
             self.cnt[i] = c
 
     @ti.kernel
-    def _stash_fill(self, n: ti.i32, L: ti.template()):
+    def _stash_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
         # into L's own partner buffers (mp, fa, fb): other fields than the ones read
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             if self.cnt[i] > 0:
                 s = self.sstart[i]
@@ -228,7 +241,7 @@ class NeighborGrid:
         return ti.select(d > -self.reach_f[None], 1, 0)
 
     @ti.kernel
-    def _sweep(self, n: ti.i32, cs: ti.template(), L: ti.template(), K: ti.template()):
+    def _sweep(self, n: ti.i32, cs: ti.template(), L: ti.template(), K: ti.template(), ser: ti.template()):
         """The one pass over the cells: each particle's row (walls within the reach, then every
         j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of K ids
         and copied to ``L.tmp`` at a place reserved with an atomic cursor (the place does not
@@ -236,6 +249,8 @@ class NeighborGrid:
         pool too small for all, are only counted; the host then grows and sweeps again."""
         self.cursor[None] = 0
         self.needed[None] = 0
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             c = 0
             if self.state.active[i] == 1:
@@ -279,8 +294,10 @@ class NeighborGrid:
             self.cnt[i] = c
 
     @ti.kernel
-    def _place(self, n: ti.i32, L: ti.template(), S: ti.template()):
+    def _place(self, n: ti.i32, L: ti.template(), S: ti.template(), ser: ti.template()):
         # S: the pool whose partner buffers hold the stash (L itself, or the old pool if L grew)
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
                 # rows into particle order; history carried by key (old and new rows both sorted:
@@ -301,9 +318,13 @@ class NeighborGrid:
                             L.mr[p] = S.fb[q]
 
     @ti.kernel
-    def _mirror_count(self, n: ti.i32, L: ti.template()):
+    def _mirror_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             self.cnt[i] = 0
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             for p in range(L.start[i], L.start[i + 1]):
                 k = L.key[p]
@@ -311,15 +332,21 @@ class NeighborGrid:
                     ti.atomic_add(self.cnt[k], 1)
 
     @ti.kernel
-    def _mirror_fill(self, n: ti.i32, L: ti.template()):
+    def _mirror_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             self.cnt[i] = L.mstart[i]
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             for p in range(L.start[i], L.start[i + 1]):
                 k = L.key[p]
                 if k >= 0:
                     s = ti.atomic_add(self.cnt[k], 1)
                     L.mp[s] = p
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for j in range(n):
             # the fill order above depends on scheduling: sort by entry (= by owner)
             a0 = L.mstart[j]
@@ -332,7 +359,9 @@ class NeighborGrid:
                 L.mp[b + 1] = kp
 
     @ti.kernel
-    def _commit(self, n: ti.i32):
+    def _commit(self, n: ti.i32, ser: ti.template()):
+        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+            ti.loop_config(serialize=True)
         for i in range(n):
             self.state.pos_build[i] = self.state.pos[i]
             self.state.fresh[i] = 0
@@ -341,7 +370,7 @@ class NeighborGrid:
     def build(self, r_max: float) -> None:
         """Rebuild the pair pool for the active particles (history preserved)."""
         n = self.state.high
-        self._bbox(n)
+        self._bbox(n, self.serial)
         lo, hi = self.lo[None].to_numpy(), self.hi[None].to_numpy()
         if not np.all(np.isfinite(lo)) or np.any(lo > hi):  # no active particle
             lo, hi = np.zeros(3), np.zeros(3)
@@ -361,16 +390,16 @@ class NeighborGrid:
         self.cell_size[None] = cell
         self.dims[None] = dims.astype(np.int32)
         self.cell_start[0] = 0
-        self._count(n, ncell, self.cell_count)
+        self._count(n, ncell, self.cell_count, self.serial)
         self._prefix(ncell, self.cell_count, self.cell_start, self.cell_fill)
-        self._scatter(n, self.cell_fill)
+        self._scatter(n, self.cell_fill, self.serial)
         # set the histories aside (at most one per old entry: they fit), then rewrite the pool
         old = self.pool
-        self._stash_count(n, old)
+        self._stash_count(n, old, self.serial)
         self._scan(n, self.cnt, self.sstart)
-        self._stash_fill(n, old)
+        self._stash_fill(n, old, self.serial)
         while True:
-            self._sweep(n, self.cell_start, self.pool, self.k_row)
+            self._sweep(n, self.cell_start, self.pool, self.k_row, self.serial)
             need, total = int(self.needed[None]), int(self.cursor[None])
             if need <= self.k_row and total <= self.pool.cap:
                 break
@@ -380,11 +409,11 @@ class NeighborGrid:
                 self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
                 self.grows += 1
         self._scan(n, self.cnt, self.pool.start)
-        self._place(n, self.pool, old)
-        self._mirror_count(n, self.pool)
+        self._place(n, self.pool, old, self.serial)
+        self._mirror_count(n, self.pool, self.serial)
         self._scan(n, self.cnt, self.pool.mstart)
-        self._mirror_fill(n, self.pool)
-        self._commit(n)
+        self._mirror_fill(n, self.pool, self.serial)
+        self._commit(n, self.serial)
         self.builds += 1
 
     def load_rows(self, start: np.ndarray, key: np.ndarray, ft: np.ndarray, mr: np.ndarray) -> None:

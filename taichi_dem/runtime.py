@@ -5,8 +5,6 @@ re-initialises only when a different backend or precision is requested (which in
 fields created before, so a process normally uses one setting).
 """
 
-from __future__ import annotations
-
 import taichi as ti
 
 from taichi_dem.errors import ConfigError
@@ -51,6 +49,41 @@ def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None
     _current = (arch, precision, threads)
 
 
+_together: dict = {}
+
+
+def workers_run_together(n: int, stride: int = 4096) -> bool:
+    """True if ``n`` tasks of one CPU range-for run at the same time (a spin-barrier probe).
+
+    Each of n iterations ``stride`` apart (always in different tasks) checks in at a counter and
+    waits, a bounded number of spins, for all n; the answer is cached per runtime.
+    """
+    import numpy as np
+
+    key = (_current, int(n))
+    if key in _together:
+        return _together[key]
+    cnt = ti.field(ti.i32, shape=2)
+
+    @ti.kernel
+    def probe(c: ti.template(), nt: ti.i32, g: ti.i32, spins: ti.i32):
+        c[0] = 0
+        c[1] = 0
+        for tt in range(nt * g):
+            if tt % g == 0:
+                ti.atomic_add(c[0], 1)
+                k = 0
+                while k < spins and ti.atomic_add(c[0], 0) < nt:
+                    k += 1
+                if k < spins:
+                    ti.atomic_add(c[1], 1)
+
+    probe(cnt, int(n), int(stride), 1 << 26)
+    ok = bool(np.asarray(cnt.to_numpy())[1] == n)
+    _together[key] = ok
+    return ok
+
+
 def current() -> tuple | None:
     """The (arch, precision, threads) Taichi is initialised with, or None."""
     return _current
@@ -73,3 +106,4 @@ def reset() -> None:
     if _current is not None:
         ti.reset()
     _current = None
+    _together.clear()

@@ -15,6 +15,7 @@ above 0.5 T_R is refused.
 
 
 import math
+import os
 import time as _time
 
 import numpy as np
@@ -36,7 +37,12 @@ DT_LIMIT = 0.5
 #: neighbour lists are rebuilt when a particle would get within this fraction of skin/2
 REBUILD_MARGIN = 1e-3
 #: capacity up to which execution="auto" runs single-threaded multi-step launches
-SERIAL_CAPACITY = 1000
+SERIAL_CAPACITY = 12000
+#: iterations of the outer loop per worker in the "threads" kernel: Taichi's CPU range-for hands
+#: out chunks of at most 512 iterations, so iterations G apart always fall in different tasks
+THREAD_STRIDE = 4096
+#: spins of a barrier before the run is declared stuck (seconds at ~20 ns per spin)
+BARRIER_SPINS = 1 << 30
 
 
 @ti.func
@@ -85,10 +91,14 @@ class Simulation:
         Wall contacts are held in the same pool, so their number per particle has no limit.
     check_interval : int
         Steps between NaN / escape checks.
-    execution : {"auto", "serial", "parallel"}
-        "serial" runs many steps per single-threaded kernel launch (fastest for small systems,
-        where launching threads costs more than the work); "parallel" one multi-threaded launch
-        per step. "auto": serial up to 1,000 particles of capacity.
+    execution : {"auto", "serial", "threads", "parallel"}
+        "serial" runs many steps per single-threaded kernel launch; "threads" many steps per
+        launch on ``threads`` persistent CPU workers that split the particles and meet at spin
+        barriers (no thread-pool wake-up per phase: on a VM that costs ~0.1 ms per loop, more
+        than a whole step of a few thousand particles); "parallel" one multi-threaded launch per
+        phase (GPUs). "auto": parallel on a GPU; on the CPU serial up to 12,000 particles of
+        capacity or with one thread, else threads (parallel if the workers do not run at once).
+        Every mode sums each particle's forces in the same order: results are identical.
     threads : int or None
         CPU threads (None: all cores).
     """
@@ -129,9 +139,22 @@ class Simulation:
         if check_interval < 1:
             raise ConfigError(f"check_interval must be >= 1, got {check_interval}")
         self.check_interval = int(check_interval)
-        if execution not in ("auto", "serial", "parallel"):
-            raise ConfigError(f"execution must be 'auto', 'serial' or 'parallel', got {execution!r}")
-        self.serial = execution == "serial" or (execution == "auto" and capacity <= SERIAL_CAPACITY)
+        if execution not in ("auto", "serial", "threads", "parallel"):
+            raise ConfigError(f"execution must be 'auto', 'serial', 'threads' or 'parallel', got {execution!r}")
+        cur = runtime.current()
+        n_threads = int(threads or (cur[2] if cur and cur[2] else 0) or os.cpu_count() or 1)
+        if execution == "auto":
+            if runtime.actual_arch() != "x64" and runtime.actual_arch() != "arm64":
+                execution = "parallel"
+            elif capacity <= SERIAL_CAPACITY or n_threads < 2:
+                execution = "serial"
+            else:
+                execution = "threads" if runtime.workers_run_together(n_threads) else "parallel"
+        elif execution == "threads" and (n_threads < 2 or not runtime.workers_run_together(n_threads)):
+            raise ConfigError(f"execution='threads' needs >= 2 CPU workers that run at once (threads={threads})")
+        self.execution = execution
+        self.serial = execution == "serial"
+        self.n_threads = n_threads if execution == "threads" else 1
         self.domain = None
         if domain is not None:
             lo, hi = (np.asarray(domain[0], float), np.asarray(domain[1], float))
@@ -158,7 +181,13 @@ class Simulation:
             raise ConfigError(f"at most 31 walls are supported, got {self.walls.count}")
 
         self.disp = ti.field(self.fp, shape=2)  # max displacement since build: now, after next drift
-        self.flags = ti.field(ti.i32, shape=4)  # 1 first NaN, 2 first escape
+        self.flags = ti.field(ti.i32, shape=4)  # 0 rebuild due, 1 first NaN, 2 first escape, 3 moved > skin/2
+        # "threads" kernel: barrier counter, abort flag, steps done; particle split; per-worker displacements
+        # (counter and abort flag at [16], [17]: a cache line of their own, not shared with hot
+        # data like the gravity or wall counts, which the spinning worker would keep stealing)
+        self.bar = ti.field(ti.i32, shape=48)
+        self.split = ti.field(ti.i32, shape=self.n_threads + 1)
+        self.tdisp = ti.field(self.fp, shape=(self.n_threads, 2))
         self.rm_count = ti.field(ti.i32, shape=())
         self.rm_id = ti.field(ti.i32, shape=self.capacity)
         self.rm_tag = ti.field(ti.i32, shape=self.capacity)
@@ -166,6 +195,7 @@ class Simulation:
         self.rm_time = ti.field(ti.f64, shape=self.capacity)
         self.rm_mass = ti.field(ti.f64, shape=self.capacity)
 
+        self._split_key = None
         self._max_neighbors = int(max_neighbors)
         self.grid: NeighborGrid | None = None
         self._need_build = True
@@ -234,7 +264,8 @@ class Simulation:
             skin = self._skin_requested
             if skin is None:
                 skin = 0.25 * 2.0 * self._r_max
-            self.grid = NeighborGrid(self.particles, self.walls, self.fp, skin, self._max_neighbors)
+            self.grid = NeighborGrid(self.particles, self.walls, self.fp, skin, self._max_neighbors,
+                                     serial=self.serial)
 
     # ------------------------------------------------------------------ kernels
     @ti.func
@@ -408,25 +439,32 @@ class Simulation:
         return d_now, d_next
 
     @ti.kernel
-    def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32):
+    def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32,
+                       half_skin: float, trigger: float) -> ti.i32:
         # three parallel loops = three launches inside one kernel call (kick–drift; owners'
         # pairs; mirror sums + kick); forces_only=1 evaluates the forces of the current state
-        # with zero history increment (run set-up)
+        # with zero history increment (run set-up). Returns 1 if the next drift would take a
+        # particle past ``trigger`` (rebuild), 3 if one has already moved more than ``half_skin``.
+        # No float atomic_max over the particles: two threads bouncing one cache line cost more
+        # than the whole integration; a flag set by plain stores (all write the same value) is free.
         # every loop at the kernel's top level: a loop inside an `if` would run serially
+        self.flags[0] = 0
+        self.flags[3] = 0
         for i in range(n):
             if forces_only == 0 and self.particles.active[i] == 1:
                 self._kick_drift_i(i, dt)
         for i in range(n):
             self._forces_own(i, L, dt * (1 - forces_only))
-        self.disp[0] = 0.0
-        self.disp[1] = 0.0
         for i in range(n):
             if self.particles.active[i] == 1:
                 self._forces_mirror(i, L)
                 if forces_only == 0:
                     d_now, d_next = self._kick_end_i(i, dt, t_now)
-                    ti.atomic_max(self.disp[0], d_now)
-                    ti.atomic_max(self.disp[1], d_next)
+                    if d_next > trigger:
+                        self.flags[0] = 1
+                    if d_now > half_skin:
+                        self.flags[3] = 1
+        return self.flags[0] | (2 * self.flags[3])
 
     @ti.kernel
     def _steps_serial(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
@@ -461,6 +499,93 @@ class Simulation:
         return s
 
 
+    @ti.func
+    def _barrier(self, target):
+        """Spin until ``target`` arrivals at the counter (all workers at this barrier), or abort."""
+        ti.atomic_add(self.bar[16], 1)
+        spins = 0
+        # atomic reads: a plain load of the counter could be hoisted out of the loop
+        while ti.atomic_add(self.bar[16], 0) < target and ti.atomic_add(self.bar[17], 0) == 0:
+            spins += 1
+            if spins > BARRIER_SPINS:
+                self.bar[17] = 1  # stuck (a worker never came): every worker leaves
+
+    @ti.kernel
+    def _split_rows(self, n: ti.i32, L: ti.template(), nt: ti.i32):
+        # worker ranges with equal shares of pool entries + particles (the cost of a step)
+        total = L.start[n] + n
+        self.split[0] = 0
+        self.split[nt] = n
+        for t in range(1, nt):
+            goal = total * t // nt
+            a = 0
+            b = n
+            while a < b:  # first i with start[i] + i >= goal
+                m = (a + b) // 2
+                if L.start[m] + m < goal:
+                    a = m + 1
+                else:
+                    b = m
+            self.split[t] = a
+
+    @ti.kernel
+    def _steps_threads(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
+                       half_skin: float, nt: ti.i32) -> ti.i32:
+        # Many whole steps in one launch on nt persistent workers: worker w owns particles
+        # split[w] .. split[w+1] and the workers meet at a spin barrier between the phases of a
+        # step (drift | own pairs | mirror sums + kick), which the one-launch-per-phase scheme
+        # pays for with a thread-pool wake-up each. Stops when the next drift would take a
+        # particle past skin/2 (all workers take the same decision from the same maxima).
+        self.bar[16] = 0
+        self.bar[17] = 0
+        self.bar[2] = 0
+        for tt in range(nt * THREAD_STRIDE):
+            if tt % THREAD_STRIDE == 0:
+                w = tt // THREAD_STRIDE
+                lo = self.split[w]
+                hi = self.split[w + 1]
+                gen = 0
+                s = 0
+                go = True
+                d_now_max = 0.0
+                d_next_max = 0.0
+                while go and s < nsteps:
+                    for i in range(lo, hi):
+                        if self.particles.active[i] == 1:
+                            self._kick_drift_i(i, dt)
+                    gen += nt
+                    self._barrier(gen)
+                    for i in range(lo, hi):
+                        self._forces_own(i, L, dt)
+                    gen += nt
+                    self._barrier(gen)
+                    d_now_max = 0.0
+                    d_next_max = 0.0
+                    t_now = t0 + ti.cast(s + 1, ti.f64) * dt
+                    for i in range(lo, hi):
+                        if self.particles.active[i] == 1:
+                            self._forces_mirror(i, L)
+                            d_now, d_next = self._kick_end_i(i, dt, t_now)
+                            d_now_max = ti.max(d_now_max, d_now)
+                            d_next_max = ti.max(d_next_max, d_next)
+                    self.tdisp[w, 0] = d_now_max
+                    self.tdisp[w, 1] = d_next_max
+                    gen += nt
+                    self._barrier(gen)
+                    # every worker reads all maxima before any can write the next step's (which
+                    # comes after the next barrier)
+                    for k in range(nt):
+                        d_now_max = ti.max(d_now_max, self.tdisp[k, 0])
+                        d_next_max = ti.max(d_next_max, self.tdisp[k, 1])
+                    s += 1
+                    if d_next_max > half_skin or self.bar[17] != 0:
+                        go = False
+                if w == 0:
+                    self.disp[0] = d_now_max
+                    self.disp[1] = d_next_max
+                    self.bar[2] = s
+        return self.bar[2] - 1000000 * self.bar[17]
+
     @ti.kernel
     def _profile_part(self, n: ti.i32, L: ti.template(), dt: float, part: ti.template()):
         # Benchmark only: one phase of a step on its own, to time it (see taichi_dem.bench).
@@ -471,6 +596,13 @@ class Simulation:
                     f, t = self._walls_i(i, L, st.pos[i], st.radius[i], 0.0)
                     st.force[i] = f
                     st.torque[i] = t
+                if ti.static(part == "own"):
+                    self._forces_own(i, L, 0.0)
+                if ti.static(part == "mirror"):
+                    self._forces_mirror(i, L)
+                if ti.static(part == "kick"):
+                    self._kick_drift_i(i, 0.0)
+                    a, b = self._kick_end_i(i, 0.0, 0.0)
 
     @ti.kernel
     def _contact_count(self, n: ti.i32, L: ti.template()) -> ti.i32:
@@ -525,7 +657,7 @@ class Simulation:
             if self.serial:
                 self._steps_serial(n, self.grid.pool, dt, self.time, 0, 1.0, 1)
             else:
-                self._step_parallel(n, self.grid.pool, dt, self.time, 1)
+                self._step_parallel(n, self.grid.pool, dt, self.time, 1, 1.0, 1.0)
             self._forces_valid = True
 
     def _build(self) -> None:
@@ -542,20 +674,36 @@ class Simulation:
         # rebuild a little before skin/2 is reached: the predicted next drift and the real one
         # differ by rounding, which must never push a particle past skin/2 unnoticed
         trigger = half * (1.0 - REBUILD_MARGIN)
-        if self.serial:
+        if self.execution == "serial":
             done = int(self._steps_serial(n, self.grid.pool, dt, self.time, nsteps, trigger, 0))
+            d_now, d_next = self.disp[0], self.disp[1]  # two scalar reads, once per many steps
+            far, due = d_now > half, d_next > trigger
+        elif self.execution == "threads":
+            if self._split_key != (n, self.grid.builds):
+                self._split_rows(n, self.grid.pool, self.n_threads)
+                self._split_key = (n, self.grid.builds)
+            done = int(self._steps_threads(n, self.grid.pool, dt, self.time, nsteps, trigger, self.n_threads))
+            if done < 0:
+                raise SimulationError(
+                    f"the {self.n_threads} CPU workers of execution='threads' stopped meeting at their barrier "
+                    f"(t = {self.time:.6g} s); run with execution='parallel'")
+            d_now, d_next = self.disp[0], self.disp[1]
+            far, due = d_now > half, d_next > trigger
         else:
-            self._step_parallel(n, self.grid.pool, dt, self.time + dt, 0)
+            code = int(self._step_parallel(n, self.grid.pool, dt, self.time + dt, 0, half, trigger))
             done = 1
+            far, due = code & 2, code & 1
         self.time += done * dt  # simulated time is kept in float64 whatever the precision
         self.steps += done
-        d_now, d_next = self.disp[0], self.disp[1]  # two scalar reads: cheaper than to_numpy
-        if d_now > half:
+        if far:
+            s = self.particles.to_numpy()
+            a = s["active"]
+            d_now = float(np.max(np.linalg.norm(s["position"][a] - self.particles.pos_build.to_numpy()[a], axis=1)))
             raise SimulationError(
                 f"a particle moved {d_now:.3g} m since the last neighbour build, more than skin/2 = "
                 f"{half:.3g} m within one step (t = {self.time:.6g} s); raise skin or lower dt"
             )
-        if d_next > trigger:
+        if due:
             self._build()
         return done
 

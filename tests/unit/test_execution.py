@@ -1,0 +1,69 @@
+"""The execution modes compute the same steps, bit for bit.
+
+"serial" (one thread, many steps per launch, serial neighbour builds), "threads" (persistent CPU
+workers meeting at spin barriers) and "parallel" (one multi-threaded launch per phase, parallel
+builds) share the force and integration functions and sum every particle's contacts in the same
+order, so a seeded pour with rebuilds, wall contacts and discharge must give identical states.
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from taichi_dem import Interaction, Material, Plane, Simulation, Slot
+from taichi_dem.errors import ConfigError
+from taichi_dem.runtime import reset
+
+BEAD = Material("bead", 2500.0, 1e7, 0.25)
+STEEL = Material("steel", 7800.0, 2e7, 0.3)
+TWO_CORES = (os.cpu_count() or 1) >= 2
+
+
+def pour(execution: str, n: int = 500, steps: int = 4000):
+    reset()
+    rng = np.random.default_rng(11)
+    r = rng.uniform(0.0008, 0.0012, n)
+    side = 10
+    g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(n // side**2 + 1), indexing="ij"),
+                 -1).reshape(-1, 3)[:n]
+    pos = (g + 0.5) * 0.0026 + rng.normal(0.0, 1e-4, (n, 3)) + [0.0, 0.0, 0.002]
+    L = side * 0.0026
+    walls = [Slot((L / 2, L / 2, 0.0), (0, 0, 1), (1, 0, 0), 0.005, 0.005, "steel", name="outlet"),
+             Plane((0, 0, 0), (1, 0, 0), "steel"), Plane((L, 0, 0), (-1, 0, 0), "steel"),
+             Plane((0, 0, 0), (0, 1, 0), "steel"), Plane((0, L, 0), (0, -1, 0), "steel")]
+    sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
+                                     Interaction("bead", "steel", 0.5, 0.4, 0.05)],
+                     walls=walls, capacity=n, execution=execution, precision="f64")
+    sim.add_particles(pos, r, "bead", velocity=rng.normal(0.0, 0.05, (n, 3)) + [0.0, 0.0, -0.3])
+    sim.run(steps=steps // 2)
+    sim.set_gate("outlet", True)
+    sim.run(steps=steps // 2)
+    return sim
+
+
+@pytest.fixture(scope="module")
+def serial_run():
+    sim = pour("serial")
+    return sim.state(), sim.discharged(), sim.grid.builds
+
+
+@pytest.mark.parametrize("mode", ["parallel", pytest.param("threads", marks=pytest.mark.skipif(
+    not TWO_CORES, reason="threads needs two CPU workers"))])
+def test_modes_agree_bit_for_bit(mode, serial_run):
+    s_ref, out_ref, builds = serial_run
+    sim = pour(mode)
+    assert sim.execution == mode
+    s = sim.state()
+    assert builds > 10 and sim.grid.builds == builds  # rebuilds happened, at the same steps
+    assert len(out_ref) > 0  # particles left through the outlet
+    np.testing.assert_array_equal(sim.discharged()["id"], out_ref["id"])
+    for k in ("position", "velocity", "angular_velocity", "active"):
+        np.testing.assert_array_equal(s[k], s_ref[k], err_msg=k)
+
+
+def test_threads_refused_on_one_thread():
+    reset()
+    with pytest.raises(ConfigError, match="threads"):
+        Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=10, execution="threads", threads=1)
+    reset()
