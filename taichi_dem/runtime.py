@@ -5,6 +5,8 @@ re-initialises only when a different backend or precision is requested (which in
 fields created before, so a process normally uses one setting).
 """
 
+import os
+
 import taichi as ti
 
 from taichi_dem.errors import ConfigError
@@ -38,6 +40,7 @@ def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None
     if _current is not None:
         ti.reset()
     kw = {} if threads is None else {"cpu_max_num_threads": int(threads)}
+    before = _thread_ids()
     ti.init(
         arch=getattr(ti, ARCHS[arch]),
         default_fp=PRECISIONS[precision],
@@ -46,7 +49,38 @@ def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None
         log_level=ti.WARN,
         **kw,
     )
+    _workers.clear()
+    _workers.update(_thread_ids() - before)
     _current = (arch, precision, threads)
+
+
+_workers: set[int] = set()  # ids of the threads ti.init started (Taichi's CPU workers)
+
+
+def _thread_ids() -> set[int]:
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:  # not Linux
+        return set()
+
+
+def _pin(tids: set[int]) -> None:
+    """Pin the threads Taichi started (its CPU workers) one per core, round robin.
+
+    Only for execution="threads": left free, Linux may wake two workers on one core
+    (wake-affine) and leave them there for milliseconds, and a worker spinning at a barrier then
+    holds the core its partner waits for (seen here: the same 10k-particle run took 1.3 or 2.4 ms
+    a step unpinned, 1.2-1.3 pinned). Not done otherwise: two single-threaded tdem processes
+    would be pinned to the same core.
+    """
+    if not tids or not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    for k, t in enumerate(sorted(tids)):
+        try:
+            os.sched_setaffinity(t, {cpus[k % len(cpus)]})
+        except OSError:
+            pass  # the thread is gone, or pinning is not allowed: stay unpinned
 
 
 _together: dict = {}
@@ -56,13 +90,15 @@ def workers_run_together(n: int, stride: int = 4096) -> bool:
     """True if ``n`` tasks of one CPU range-for run at the same time (a spin-barrier probe).
 
     Each of n iterations ``stride`` apart (always in different tasks) checks in at a counter and
-    waits, a bounded number of spins, for all n; the answer is cached per runtime.
+    waits, a bounded number of spins, for all n; the answer is cached per runtime. Pins Taichi's
+    workers one per core first (see :func:`_pin`).
     """
     import numpy as np
 
     key = (_current, int(n))
     if key in _together:
         return _together[key]
+    _pin(_workers)
     cnt = ti.field(ti.i32, shape=2)
 
     @ti.kernel

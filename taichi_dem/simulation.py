@@ -92,13 +92,15 @@ class Simulation:
     check_interval : int
         Steps between NaN / escape checks.
     execution : {"auto", "serial", "threads", "parallel"}
-        "serial" runs many steps per single-threaded kernel launch; "threads" many steps per
+        "serial" runs many steps per single-threaded kernel launch, neighbour builds included;
+        "parallel" one multi-threaded launch per phase (three a step); "threads" many steps per
         launch on ``threads`` persistent CPU workers that split the particles and meet at spin
-        barriers (no thread-pool wake-up per phase: on a VM that costs ~0.1 ms per loop, more
-        than a whole step of a few thousand particles); "parallel" one multi-threaded launch per
-        phase (GPUs). "auto": parallel on a GPU; on the CPU serial up to 12,000 particles of
-        capacity or with one thread, else threads (parallel if the workers do not run at once).
-        Every mode sums each particle's forces in the same order: results are identical.
+        barriers (no thread-pool wake-up per phase, which costs ~0.1 ms a loop on this VM). "auto":
+        serial on the CPU up to 12,000 particles of capacity or with one thread, else parallel.
+        "threads" is opt-in: on this 2-core VM it was the fastest in some runs (bench20k 6.06 vs
+        5.27 M particle-steps/s) and the slowest in others, as a spinning worker stalls whenever
+        the other is descheduled. Every mode sums each particle's forces in the same order:
+        results are identical.
     threads : int or None
         CPU threads (None: all cores).
     """
@@ -144,12 +146,8 @@ class Simulation:
         cur = runtime.current()
         n_threads = int(threads or (cur[2] if cur and cur[2] else 0) or os.cpu_count() or 1)
         if execution == "auto":
-            if runtime.actual_arch() != "x64" and runtime.actual_arch() != "arm64":
-                execution = "parallel"
-            elif capacity <= SERIAL_CAPACITY or n_threads < 2:
-                execution = "serial"
-            else:
-                execution = "threads" if runtime.workers_run_together(n_threads) else "parallel"
+            on_cpu = runtime.actual_arch() in ("x64", "arm64")
+            execution = "serial" if on_cpu and (capacity <= SERIAL_CAPACITY or n_threads < 2) else "parallel"
         elif execution == "threads" and (n_threads < 2 or not runtime.workers_run_together(n_threads)):
             raise ConfigError(f"execution='threads' needs >= 2 CPU workers that run at once (threads={threads})")
         self.execution = execution
