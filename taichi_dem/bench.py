@@ -8,11 +8,13 @@ Cases
 
 Only simulation steps are timed (``Simulation.run``); filling, recycling insertions and the
 set-up before the timed window are not. Per-phase times come from separate timed passes of each
-phase's kernel over the same state, one multi-threaded launch per phase (the "parallel" scheme,
-launch cost included): neighbour build (amortised per step), walls, contacts (forces minus
-walls), integration (whole step minus forces), sensors (one sample, per step at the default
-sensor interval); ``step_multi_ms`` is a step of the run's own execution mode (serial or
-threads: 10 steps per launch). Compile/warm-up is the wall time of the first step of a fresh
+phase's kernel over the same state after the timed window: walls, contacts (forces minus walls)
+and integration (whole step minus forces) as one multi-threaded launch per phase (the "parallel"
+scheme, launch cost included, on the whole thread pool whatever the run's mode); the neighbour
+build (amortised per step) as the run builds (serialised in serial runs); sensors (one sample,
+per step at the default sensor interval); ``step_multi_ms``, a step of the run's own execution
+mode (serial or threads: 10 steps per launch). Contacts, bytes and pool size are read before
+these passes, which step the state on. Compile/warm-up is the wall time of the first step of a fresh
 Simulation, reported apart.
 """
 
@@ -116,10 +118,11 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     q_err = float(np.std([b.mean() for b in np.array_split(rates, nb)], ddof=1) / math.sqrt(nb)) if nb > 1 else math.nan
     n_mean = float(np.mean(counts))
     t_sample = _timed(r._sample, 3)
+    state = _state_figures(sim)  # before the phase timings, which step the state on
     phases = _phase_times(sim)
     phases["sensors_ms_per_step"] = 1e3 * t_sample / max(1, round(cfg.output.sensor_interval_s / sim.dt))
     phases["build_per_step_ms"] = phases["build_ms"] * (sim.grid.builds - builds0) / max(1, steps)
-    return _result(case, sim, n_mean, steps, timed, compile_s, threads, phases,
+    return _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state,
                    mass_flow_gps=q, mass_flow_err_gps=q_err, window_s=t_window,
                    rebuilds=sim.grid.builds - builds0, geometry=preset)
 
@@ -154,11 +157,17 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
         t1 = time.perf_counter()
         sim.run(steps=steps)
         timed = time.perf_counter() - t1
-        out.append(_result("scaling", sim, n, steps, timed, compile_s, threads, _phase_times(sim, reps=5)))
+        state = _state_figures(sim)
+        out.append(_result("scaling", sim, n, steps, timed, compile_s, threads, _phase_times(sim, reps=5), state))
     return out
 
 
-def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra) -> dict:
+def _state_figures(sim) -> dict:
+    return {"contacts_per_step": sim.contact_count(), "bytes_per_particle": sim.memory_bytes_per_particle(),
+            "pair_entries": sim.grid.pool.cap}
+
+
+def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, **extra) -> dict:
     from taichi_dem import runtime
 
     res = {
@@ -168,9 +177,7 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, **extra
         "seconds": timed,
         "ms_per_step": 1e3 * timed / steps,
         "particle_steps_per_s": n_mean * steps / timed,
-        "contacts_per_step": sim.contact_count(),
-        "bytes_per_particle": sim.memory_bytes_per_particle(),
-        "pair_entries": sim.grid.pool.cap,
+        **state,
         "compile_warmup_s": compile_s,
         "arch": runtime.actual_arch(),
         "precision": sim.precision,

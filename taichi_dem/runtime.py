@@ -64,8 +64,13 @@ def _thread_ids() -> set[int]:
         return set()
 
 
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity mask, e.g. under taskset)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _pin(tids: set[int]) -> None:
-    """Pin the threads Taichi started (its CPU workers) one per core, round robin.
+    """Pin Taichi's CPU workers one per core, round robin.
 
     Only for execution="threads": left free, Linux may wake two workers on one core
     (wake-affine) and leave them there for milliseconds, and a worker spinning at a barrier then
@@ -98,7 +103,10 @@ def workers_run_together(n: int, stride: int = 4096) -> bool:
     key = (_current, int(n))
     if key in _together:
         return _together[key]
-    _pin(_workers)
+    # Taichi starts its compile workers first and its CPU thread pool last (cpu_max_num_threads of
+    # them; thread ids grow in creation order): pin the pool
+    pool = (_current[2] if _current and _current[2] else None) or os.cpu_count() or 1
+    _pin(set(sorted(_workers)[-pool:]))
     cnt = ti.field(ti.i32, shape=2)
 
     @ti.kernel

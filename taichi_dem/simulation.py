@@ -99,8 +99,9 @@ class Simulation:
         serial on the CPU up to 12,000 particles of capacity or with one thread, else parallel.
         "threads" is opt-in: on this 2-core VM it was the fastest in some runs (bench20k 6.06 vs
         5.27 M particle-steps/s) and the slowest in others, as a spinning worker stalls whenever
-        the other is descheduled. Every mode sums each particle's forces in the same order:
-        results are identical.
+        the other is descheduled. Every mode sums each particle's forces in the same order: the
+        particle states are identical (the clock ``time`` is summed per step in "parallel" and
+        per launch in the others, so discharge times agree to rounding only).
     threads : int or None
         CPU threads (None: all cores).
     """
@@ -148,8 +149,15 @@ class Simulation:
         if execution == "auto":
             on_cpu = runtime.actual_arch() in ("x64", "arm64")
             execution = "serial" if on_cpu and (capacity <= SERIAL_CAPACITY or n_threads < 2) else "parallel"
-        elif execution == "threads" and (n_threads < 2 or not runtime.workers_run_together(n_threads)):
-            raise ConfigError(f"execution='threads' needs >= 2 CPU workers that run at once (threads={threads})")
+        elif execution == "threads":
+            if runtime.actual_arch() not in ("x64", "arm64"):
+                raise ConfigError(f"execution='threads' is for the CPU backend, not {runtime.actual_arch()}")
+            if not 2 <= n_threads <= runtime.usable_cores():
+                raise ConfigError(f"execution='threads' needs 2 <= threads <= {runtime.usable_cores()} usable cores "
+                                  f"(spinning workers must not share a core), got threads={n_threads}")
+            if not runtime.workers_run_together(n_threads):
+                raise ConfigError(f"execution='threads': the {n_threads} CPU workers did not run at the same time "
+                                  f"(probe); use 'serial' or 'parallel'")
         self.execution = execution
         self.serial = execution == "serial"
         self.n_threads = n_threads if execution == "threads" else 1
@@ -441,8 +449,8 @@ class Simulation:
                        half_skin: float, trigger: float) -> ti.i32:
         # three parallel loops = three launches inside one kernel call (kick–drift; owners'
         # pairs; mirror sums + kick); forces_only=1 evaluates the forces of the current state
-        # with zero history increment (run set-up). Returns 1 if the next drift would take a
-        # particle past ``trigger`` (rebuild), 3 if one has already moved more than ``half_skin``.
+        # with zero history increment (run set-up). Returns bit 1 set if the next drift would take
+        # a particle past ``trigger`` (rebuild), bit 2 if one has already moved more than ``half_skin``.
         # No float atomic_max over the particles: two threads bouncing one cache line cost more
         # than the whole integration; a flag set by plain stores (all write the same value) is free.
         # every loop at the kernel's top level: a loop inside an `if` would run serially
@@ -594,13 +602,6 @@ class Simulation:
                     f, t = self._walls_i(i, L, st.pos[i], st.radius[i], 0.0)
                     st.force[i] = f
                     st.torque[i] = t
-                if ti.static(part == "own"):
-                    self._forces_own(i, L, 0.0)
-                if ti.static(part == "mirror"):
-                    self._forces_mirror(i, L)
-                if ti.static(part == "kick"):
-                    self._kick_drift_i(i, 0.0)
-                    a, b = self._kick_end_i(i, 0.0, 0.0)
 
     @ti.kernel
     def _contact_count(self, n: ti.i32, L: ti.template()) -> ti.i32:

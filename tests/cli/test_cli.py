@@ -90,6 +90,13 @@ def test_unknown_config_key_is_refused(tmp_path):
     assert res.exit_code == 2 and "run.setle_s" in res.output
 
 
+def test_unknown_execution_mode_is_refused(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[run]\ngeometry = "mini"\nexecution = "fast"\n')
+    res = invoke("run", "-c", cfg, "--out", tmp_path / "x")
+    assert res.exit_code == 2 and "run.execution" in res.output
+
+
 def test_geometry_commands(tmp_path):
     res = invoke("geometry", "info", "seed")
     assert res.exit_code == 0 and "5,075,028.03 mm3" in res.output

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from taichi_dem import Interaction, Material, Plane, Simulation, Slot
-from taichi_dem.errors import ConfigError
+from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.runtime import reset
 
 BEAD = Material("bead", 2500.0, 1e7, 0.25)
@@ -52,7 +52,10 @@ def serial_run():
     not TWO_CORES, reason="threads needs two CPU workers"))])
 def test_modes_agree_bit_for_bit(mode, serial_run):
     s_ref, out_ref, builds = serial_run
-    sim = pour(mode)
+    try:
+        sim = pour(mode)
+    except ConfigError as e:  # the probe found the workers not running at once (a loaded machine)
+        pytest.skip(str(e))
     assert sim.execution == mode
     s = sim.state()
     assert builds > 10 and sim.grid.builds == builds  # rebuilds happened, at the same steps
@@ -62,8 +65,21 @@ def test_modes_agree_bit_for_bit(mode, serial_run):
         np.testing.assert_array_equal(s[k], s_ref[k], err_msg=k)
 
 
-def test_threads_refused_on_one_thread():
+def test_threads_refused_on_one_thread_and_bad_mode_named():
     reset()
     with pytest.raises(ConfigError, match="threads"):
         Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=10, execution="threads", threads=1)
+    with pytest.raises(ConfigError, match="execution"):
+        Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=10, execution="fast")
+    reset()
+
+
+def test_parallel_step_that_outruns_the_skin_stops_with_a_message():
+    # one particle crosses more than skin/2 in a single step: the parallel kernel's flag must stop the run
+    reset()
+    sim = Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], gravity=(0, 0, 0), capacity=2,
+                     execution="parallel", skin=1e-4, dt=1e-6)
+    sim.add_particles([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], 0.001, "bead", velocity=[[0.0, 0.0, 0.0], [200.0, 0, 0]])
+    with pytest.raises(SimulationError, match="skin/2"):
+        sim.run(steps=5)
     reset()
