@@ -79,7 +79,9 @@ class NeighborGrid:
 
     def __init__(self, state, walls, fp, skin: float, max_neighbors: int = 16, serial: bool = False):
         self.state = state
-        self.serial = bool(serial)  # every build loop on one thread (no thread-pool launches)
+        # serial: every build loop serialised (kernels' `ser`): for small systems a thread-pool
+        # launch costs more than the loop
+        self.serial = bool(serial)
         self.walls = walls
         self.fp = fp
         self.skin = float(skin)
@@ -127,7 +129,7 @@ class NeighborGrid:
         big = 1e30
         self.lo[None] = ti.Vector([big, big, big])
         self.hi[None] = ti.Vector([-big, -big, -big])
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
@@ -146,11 +148,11 @@ class NeighborGrid:
 
     @ti.kernel
     def _count(self, n: ti.i32, ncell: ti.i32, cc: ti.template(), ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for c in range(ncell):
             cc[c] = 0
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
@@ -176,7 +178,7 @@ class NeighborGrid:
 
     @ti.kernel
     def _scatter(self, n: ti.i32, cf: ti.template(), ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
@@ -200,7 +202,7 @@ class NeighborGrid:
 
     @ti.kernel
     def _stash_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             c = 0
@@ -212,7 +214,7 @@ class NeighborGrid:
     @ti.kernel
     def _stash_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
         # into L's own partner buffers (mp, fa, fb): other fields than the ones read
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.cnt[i] > 0:
@@ -249,7 +251,7 @@ class NeighborGrid:
         pool too small for all, are only counted; the host then grows and sweeps again."""
         self.cursor[None] = 0
         self.needed[None] = 0
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             c = 0
@@ -296,7 +298,7 @@ class NeighborGrid:
     @ti.kernel
     def _place(self, n: ti.i32, L: ti.template(), S: ti.template(), ser: ti.template()):
         # S: the pool whose partner buffers hold the stash (L itself, or the old pool if L grew)
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
@@ -319,11 +321,11 @@ class NeighborGrid:
 
     @ti.kernel
     def _mirror_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             self.cnt[i] = 0
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             for p in range(L.start[i], L.start[i + 1]):
@@ -333,11 +335,11 @@ class NeighborGrid:
 
     @ti.kernel
     def _mirror_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             self.cnt[i] = L.mstart[i]
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             for p in range(L.start[i], L.start[i + 1]):
@@ -345,7 +347,7 @@ class NeighborGrid:
                 if k >= 0:
                     s = ti.atomic_add(self.cnt[k], 1)
                     L.mp[s] = p
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for j in range(n):
             # the fill order above depends on scheduling: sort by entry (= by owner)
@@ -360,7 +362,7 @@ class NeighborGrid:
 
     @ti.kernel
     def _commit(self, n: ti.i32, ser: ti.template()):
-        if ti.static(ser):  # small systems: a thread-pool launch costs more than the loop
+        if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             self.state.pos_build[i] = self.state.pos[i]

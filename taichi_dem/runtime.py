@@ -64,6 +64,11 @@ def _thread_ids() -> set[int]:
         return set()
 
 
+def pool_threads() -> int:
+    """Threads of Taichi's CPU pool: the ``threads`` given to :func:`ensure`, else all cores."""
+    return (_current[2] if _current and _current[2] else None) or os.cpu_count() or 1
+
+
 def usable_cores() -> int:
     """CPU cores this process may run on (its affinity mask, e.g. under taskset)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -98,15 +103,12 @@ def workers_run_together(n: int, stride: int = 4096) -> bool:
     waits, a bounded number of spins, for all n; the answer is cached per runtime. Pins Taichi's
     workers one per core first (see :func:`_pin`).
     """
-    import numpy as np
-
     key = (_current, int(n))
     if key in _together:
         return _together[key]
-    # Taichi starts its compile workers first and its CPU thread pool last (cpu_max_num_threads of
-    # them; thread ids grow in creation order): pin the pool
-    pool = (_current[2] if _current and _current[2] else None) or os.cpu_count() or 1
-    _pin(set(sorted(_workers)[-pool:]))
+    # Taichi starts its compile workers first and its CPU thread pool last (pool_threads() of them;
+    # thread ids grow in creation order): pin the pool
+    _pin(set(sorted(_workers)[-pool_threads():]))
     cnt = ti.field(ti.i32, shape=2)
 
     @ti.kernel
@@ -123,7 +125,7 @@ def workers_run_together(n: int, stride: int = 4096) -> bool:
                     ti.atomic_add(c[1], 1)
 
     probe(cnt, int(n), int(stride), 1 << 26)
-    ok = bool(np.asarray(cnt.to_numpy())[1] == n)
+    ok = int(cnt[1]) == n
     _together[key] = ok
     return ok
 

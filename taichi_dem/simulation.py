@@ -15,7 +15,6 @@ above 0.5 T_R is refused.
 
 
 import math
-import os
 import time as _time
 
 import numpy as np
@@ -144,8 +143,7 @@ class Simulation:
         self.check_interval = int(check_interval)
         if execution not in ("auto", "serial", "threads", "parallel"):
             raise ConfigError(f"execution must be 'auto', 'serial', 'threads' or 'parallel', got {execution!r}")
-        cur = runtime.current()
-        n_threads = int(threads or (cur[2] if cur and cur[2] else 0) or os.cpu_count() or 1)
+        n_threads = int(threads or runtime.pool_threads())
         if execution == "auto":
             on_cpu = runtime.actual_arch() in ("x64", "arm64")
             execution = "serial" if on_cpu and (capacity <= SERIAL_CAPACITY or n_threads < 2) else "parallel"
@@ -472,6 +470,48 @@ class Simulation:
                         self.flags[3] = 1
         return self.flags[0] | (2 * self.flags[3])
 
+    @ti.func
+    def _sync(self, gen, nt: ti.template()):
+        """Barrier between the phases of a step for nt > 1 workers (none for one); the new count."""
+        g = gen
+        if ti.static(nt > 1):
+            g += nt
+            self._barrier(g)
+        return g
+
+    @ti.func
+    def _step_block(self, L, lo, hi, dt, t_now, forces_only, w, nt: ti.template(), gen):
+        """One step of particles lo .. hi, worker w of nt (drift | own pairs | mirror sums + kick, a
+        barrier between the phases); forces_only=1: one force evaluation of the current state with
+        zero history increment. Returns the displacement maxima of all workers (now, after the next
+        drift) and the barrier count."""
+        if forces_only == 0:
+            for i in range(lo, hi):
+                if self.particles.active[i] == 1:
+                    self._kick_drift_i(i, dt)
+        g = self._sync(gen, nt)
+        for i in range(lo, hi):
+            self._forces_own(i, L, dt * (1 - forces_only))
+        g = self._sync(g, nt)
+        d_now_max = 0.0
+        d_next_max = 0.0
+        for i in range(lo, hi):
+            if self.particles.active[i] == 1:
+                self._forces_mirror(i, L)
+                if forces_only == 0:
+                    d_now, d_next = self._kick_end_i(i, dt, t_now)
+                    d_now_max = ti.max(d_now_max, d_now)
+                    d_next_max = ti.max(d_next_max, d_next)
+        if ti.static(nt > 1):
+            self.tdisp[w, 0] = d_now_max
+            self.tdisp[w, 1] = d_next_max
+            g = self._sync(g, nt)
+            # every worker reads all maxima before any can write the next step's (after the next barrier)
+            for k in range(nt):
+                d_now_max = ti.max(d_now_max, self.tdisp[k, 0])
+                d_next_max = ti.max(d_next_max, self.tdisp[k, 1])
+        return d_now_max, d_next_max, g
+
     @ti.kernel
     def _steps_serial(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
                       half_skin: float, forces_only: ti.i32) -> ti.i32:
@@ -481,29 +521,14 @@ class Simulation:
         s = 0
         go = True
         while go and (s < nsteps or forces_only == 1):
-            if forces_only == 0:
-                for i in range(n):
-                    if self.particles.active[i] == 1:
-                        self._kick_drift_i(i, dt)
-            for i in range(n):
-                self._forces_own(i, L, dt * (1 - forces_only))
-            d_now_max = 0.0
-            d_next_max = 0.0
             t_now = t0 + ti.cast(s + 1, ti.f64) * dt
-            for i in range(n):
-                if self.particles.active[i] == 1:
-                    self._forces_mirror(i, L)
-                    if forces_only == 0:
-                        d_now, d_next = self._kick_end_i(i, dt, t_now)
-                        d_now_max = ti.max(d_now_max, d_now)
-                        d_next_max = ti.max(d_next_max, d_next)
+            d_now_max, d_next_max, g = self._step_block(L, 0, n, dt, t_now, forces_only, 0, 1, 0)
             self.disp[0] = d_now_max
             self.disp[1] = d_next_max
             s += 1
             if d_next_max > half_skin or forces_only == 1:
                 go = False
         return s
-
 
     @ti.func
     def _barrier(self, target):
@@ -536,53 +561,27 @@ class Simulation:
 
     @ti.kernel
     def _steps_threads(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
-                       half_skin: float, nt: ti.i32) -> ti.i32:
+                       half_skin: float, nt: ti.template()) -> ti.i32:
         # Many whole steps in one launch on nt persistent workers: worker w owns particles
         # split[w] .. split[w+1] and the workers meet at a spin barrier between the phases of a
-        # step (drift | own pairs | mirror sums + kick), which the one-launch-per-phase scheme
-        # pays for with a thread-pool wake-up each. Stops when the next drift would take a
-        # particle past skin/2 (all workers take the same decision from the same maxima).
+        # step, which the one-launch-per-phase scheme pays for with a thread-pool wake-up each.
+        # Stops when the next drift would take a particle past skin/2 (all workers take the same
+        # decision from the same maxima).
         self.bar[16] = 0
         self.bar[17] = 0
         self.bar[2] = 0
         for tt in range(nt * THREAD_STRIDE):
             if tt % THREAD_STRIDE == 0:
                 w = tt // THREAD_STRIDE
-                lo = self.split[w]
-                hi = self.split[w + 1]
                 gen = 0
                 s = 0
                 go = True
                 d_now_max = 0.0
                 d_next_max = 0.0
                 while go and s < nsteps:
-                    for i in range(lo, hi):
-                        if self.particles.active[i] == 1:
-                            self._kick_drift_i(i, dt)
-                    gen += nt
-                    self._barrier(gen)
-                    for i in range(lo, hi):
-                        self._forces_own(i, L, dt)
-                    gen += nt
-                    self._barrier(gen)
-                    d_now_max = 0.0
-                    d_next_max = 0.0
                     t_now = t0 + ti.cast(s + 1, ti.f64) * dt
-                    for i in range(lo, hi):
-                        if self.particles.active[i] == 1:
-                            self._forces_mirror(i, L)
-                            d_now, d_next = self._kick_end_i(i, dt, t_now)
-                            d_now_max = ti.max(d_now_max, d_now)
-                            d_next_max = ti.max(d_next_max, d_next)
-                    self.tdisp[w, 0] = d_now_max
-                    self.tdisp[w, 1] = d_next_max
-                    gen += nt
-                    self._barrier(gen)
-                    # every worker reads all maxima before any can write the next step's (which
-                    # comes after the next barrier)
-                    for k in range(nt):
-                        d_now_max = ti.max(d_now_max, self.tdisp[k, 0])
-                        d_next_max = ti.max(d_next_max, self.tdisp[k, 1])
+                    d_now_max, d_next_max, gen = self._step_block(L, self.split[w], self.split[w + 1], dt, t_now,
+                                                                  0, w, nt, gen)
                     s += 1
                     if d_next_max > half_skin or self.bar[17] != 0:
                         go = False
@@ -675,8 +674,6 @@ class Simulation:
         trigger = half * (1.0 - REBUILD_MARGIN)
         if self.execution == "serial":
             done = int(self._steps_serial(n, self.grid.pool, dt, self.time, nsteps, trigger, 0))
-            d_now, d_next = self.disp[0], self.disp[1]  # two scalar reads, once per many steps
-            far, due = d_now > half, d_next > trigger
         elif self.execution == "threads":
             if self._split_key != (n, self.grid.builds):
                 self._split_rows(n, self.grid.pool, self.n_threads)
@@ -686,12 +683,12 @@ class Simulation:
                 raise SimulationError(
                     f"the {self.n_threads} CPU workers of execution='threads' stopped meeting at their barrier "
                     f"(t = {self.time:.6g} s); run with execution='parallel'")
-            d_now, d_next = self.disp[0], self.disp[1]
-            far, due = d_now > half, d_next > trigger
-        else:
+        if self.execution == "parallel":
             code = int(self._step_parallel(n, self.grid.pool, dt, self.time + dt, 0, half, trigger))
             done = 1
             far, due = code & 2, code & 1
+        else:  # the multi-step kernels leave the maxima: two scalar reads, once per many steps
+            far, due = self.disp[0] > half, self.disp[1] > trigger
         self.time += done * dt  # simulated time is kept in float64 whatever the precision
         self.steps += done
         if far:
