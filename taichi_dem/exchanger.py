@@ -8,6 +8,7 @@ residence times, timings, version, seed), ``flow.gif`` (+ ``frames/`` if asked),
 ``vtk/*.vtu`` (optional), ``checkpoint.npz`` (end state; resumable).
 """
 
+import copy
 import csv
 import json
 import math
@@ -149,6 +150,18 @@ class ExchangerRun:
 
     # ------------------------------------------------------------------ filling
     def _estimate_capacity(self) -> int:
+        if self.cfg.run.fill == "lattice":
+            # the lattice fill is the most particles this run holds at once (the settled bed is
+            # struck off below it; top-up and recycling refill free slots): size to it, 2 % spare,
+            # so no memory goes to slots never used. A copy of the generator: the run's own
+            # random stream is left as it is.
+            rng = self.rng
+            self.rng = copy.deepcopy(rng)
+            try:
+                n = len(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
+            finally:
+                self.rng = rng
+            return int(1.02 * n) + 64
         v_p = 4 / 3 * math.pi * self.r**3
         lattice_vol = self.g.free_volume() + self.g.width * self.g.depth * self.headroom
         return int(1.15 * lattice_vol * (math.pi / 6) / v_p / 1.05**3) + 1000

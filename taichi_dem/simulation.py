@@ -322,15 +322,22 @@ class Simulation:
 
     @ti.func
     def _walls_i(self, i, L, pi, ri, dt):
-        """Force and torque on particle i from the walls near it (its entries with key < 0)."""
+        """Force and torque on particle i from the walls near it, and the row's first partner entry.
+
+        Wall entries (key < 0) lead every row, so the scan stops at the first partner instead of
+        reading the whole row twice (at 20k particles the scan alone cost a third of the walls' time).
+        """
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
-        for p in range(L.start[i], L.start[i + 1]):
-            if L.key[p] < 0:
-                df, dm = self._wall_entry(i, L, p, pi, ri, dt)
-                f += df
-                t += dm
-        return f, t
+        p = L.start[i]
+        p1 = L.start[i + 1]
+        # no short-circuit `and` in Taichi: key[p1] may be read, the pool's spare entry covers it
+        while p < p1 and L.key[p] < 0:
+            df, dm = self._wall_entry(i, L, p, pi, ri, dt)
+            f += df
+            t += dm
+            p += 1
+        return f, t, p
 
     @ti.func
     def _pair(self, i, j, pi, ri, ft_old, mr_old, dt):
@@ -376,20 +383,18 @@ class Simulation:
             t = ti.Vector([0.0, 0.0, 0.0])
             pi = st.pos[i]
             ri = st.radius[i]
-            df, dm = self._walls_i(i, L, pi, ri, dt)
+            df, dm, p0 = self._walls_i(i, L, pi, ri, dt)
             f += df
             t += dm
-            for p in range(L.start[i], L.start[i + 1]):
-                j = L.key[p]
-                if j >= 0:
-                    touching, df2, dm2, dmj, fh, mh = self._pair(i, j, pi, ri, L.ft[p], L.mr[p], dt)
-                    L.ft[p] = fh  # zero when the contact is open: history dropped
-                    L.mr[p] = mh
-                    L.fa[p] = -df2
-                    L.fb[p] = dmj
-                    if touching == 1:
-                        f += df2
-                        t += dm2
+            for p in range(p0, L.start[i + 1]):
+                touching, df2, dm2, dmj, fh, mh = self._pair(i, L.key[p], pi, ri, L.ft[p], L.mr[p], dt)
+                L.ft[p] = fh  # zero when the contact is open: history dropped
+                L.mr[p] = mh
+                L.fa[p] = -df2
+                L.fb[p] = dmj
+                if touching == 1:
+                    f += df2
+                    t += dm2
             st.force[i] = f
             st.torque[i] = t
         else:  # a particle removed since the build may still be in its partners' mirror rows
@@ -598,7 +603,7 @@ class Simulation:
         for i in range(n):
             if st.active[i] == 1:
                 if ti.static(part == "walls"):
-                    f, t = self._walls_i(i, L, st.pos[i], st.radius[i], 0.0)
+                    f, t, _ = self._walls_i(i, L, st.pos[i], st.radius[i], 0.0)
                     st.force[i] = f
                     st.torque[i] = t
 
