@@ -235,8 +235,15 @@ def wall_commands(g: geo.ExchangerGeometry, hroom: float) -> tuple[list[str], np
     return cmds, np.concatenate(tris), mapping
 
 
+#: default MPI grid: two ranks split the depth (y). Splitting the width (x, "* 1 1") cuts the hopper
+#: through the outlet and the middle tube; on the full seed deck LIGGGHTS' 2-rank flow then fell to
+#: 143.9 +- 6.1 g/s against 184.2 +- 9.3 at 1 rank; a split along z gave 163.7 +- 6.8 and along y
+#: 171.4 +- 9.1 (same settled state, 3825 + 5000 steps, window after 3825)
+PROCESSORS = "1 * 1"
+
+
 def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int = 1,
-              cfg: RunConfig | None = None, thermo_every: int = 1000) -> Path:
+              cfg: RunConfig | None = None, thermo_every: int = 1000, processors: str = PROCESSORS) -> Path:
     """Write the deck for ``preset`` into ``out_dir``; returns the path of ``exchanger.in``.
 
     Parameters
@@ -253,7 +260,12 @@ def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int
         tdem's run seed (lattice jitter); the LIGGGHTS insertion seeds are primes derived from it.
     cfg : RunConfig, optional
         tdem run config (default: tdem's defaults).
+    processors : str
+        LIGGGHTS ``processors`` grid, three of ``*`` or integers (default :data:`PROCESSORS`).
     """
+    grid = processors.split()
+    if len(grid) != 3 or not all(x == "*" or (x.isdigit() and int(x) > 0) for x in grid):
+        raise ValueError(f"processors must be three of '*' or positive integers, e.g. '1 * 1', got {processors!r}")
     cfg = cfg or RunConfig()
     if cfg.particles.size_spread != 0:
         raise NotImplementedError("size_spread > 0 is not written (tdem draws radii from its own stream)")
@@ -333,13 +345,13 @@ fix integr all nve/sphere
 """
     (out / "setup.in").write_text(setup)
 
-    common_pre = """atom_style granular
+    common_pre = f"""atom_style granular
 atom_modify map array
 boundary f f f
 newton off
 communicate single vel yes
 units si
-processors * 1 1
+processors {processors}
 """
     thermo = f"""thermo_style custom step atoms ke cpu
 thermo {thermo_every}
@@ -407,7 +419,7 @@ fix rec all print {sample_every} "${{st}} ${{mkg}} ${{nout}} ${{na}}" file massf
     (out / "exchanger.in").write_text(header + "# one self-contained run: settle, then discharge\n"
                                       "include settle.in\nclear\ninclude discharge.in\n")
     meta = {
-        "preset": g.name, "seed": seed, "dt_s": dt, "steps": steps, "fill_steps": fill_steps,
+        "preset": g.name, "seed": seed, "processors": processors, "dt_s": dt, "steps": steps, "fill_steps": fill_steps,
         "lattice_particles": int(len(pts)), "estimated_bed_particles": estimated_bed_count(g, r),
         "particle_diameter_m": d, "particle_density": rho,
         "particle_mass_kg": rho * math.pi * d**3 / 6.0,
@@ -431,8 +443,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--fill-steps", type=int, default=8000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--processors", default=PROCESSORS, help="LIGGGHTS MPI grid (default: '%(default)s')")
     a = ap.parse_args(argv)
-    path = make_deck(a.preset, a.out, a.steps, a.fill_steps, a.seed)
+    path = make_deck(a.preset, a.out, a.steps, a.fill_steps, a.seed, processors=a.processors)
     meta = json.loads((path.parent / "deck.json").read_text())
     print(f"wrote {path} (lattice {meta['lattice_particles']} particles, dt {meta['dt_s']:.6g} s)")
     return 0

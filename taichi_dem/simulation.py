@@ -47,12 +47,11 @@ BARRIER_SPINS = 1 << 30
 @ti.func
 def _rotate_into_plane(h, n):
     """Project a history vector onto the plane normal to n, keeping its length."""
-    mag = h.norm()
     hp = h - h.dot(n) * n
-    mp = hp.norm()
+    mp2 = hp.norm_sqr()
     out = hp
-    if mp > 0.0:
-        out = hp * (mag / mp)
+    if mp2 > 0.0:  # zero for a new contact: no work
+        out = hp * ti.sqrt(h.norm_sqr() / mp2)  # one root instead of two
     return out
 
 
@@ -350,11 +349,14 @@ class Simulation:
         dmj = ti.Vector([0.0, 0.0, 0.0])
         fh = ti.Vector([0.0, 0.0, 0.0])
         mh = ti.Vector([0.0, 0.0, 0.0])
-        if st.active[j] == 1:
-            dvec = st.pos[j] - pi
-            dist = dvec.norm()
-            rj = st.radius[j]
-            delta = ri + rj - dist
+        dvec = st.pos[j] - pi
+        rj = st.radius[j]
+        d2 = dvec.norm_sqr()
+        rs = ri + rj
+        # the square root only for touching pairs: about half of the entries are within the skin only
+        if st.active[j] == 1 and d2 < rs * rs:
+            dist = ti.sqrt(d2)
+            delta = rs - dist
             if delta > 0.0 and dist > 0.0:
                 touching = 1
                 nv = dvec / dist

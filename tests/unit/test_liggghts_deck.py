@@ -59,7 +59,7 @@ def test_expected_commands(deck):
         assert re.search(rf"^fix m{k} all property/global {name} ", setup, re.M), name
     for s in (t["settle.in"], t["discharge.in"]):
         assert "atom_style granular" in s and "units si" in s and "communicate single vel yes" in s
-        assert "processors * 1 1" in s
+        assert f"processors {meta['processors']}" in s and meta["processors"] == mk.PROCESSORS
     settle = t["settle.in"]
     assert f"wall/gran {style} primitive type 2 zplane 0.0" in settle  # closed outlet
     assert "unfix floor" in settle and f"run {meta['fill_steps']}" in settle and "write_restart" in settle
@@ -200,3 +200,9 @@ def test_side_by_side_without_liggghts(monkeypatch, capsys):
     monkeypatch.setattr(sbs.shutil, "which", lambda name: None)
     assert sbs.main(["--skip-tdem"]) == 2
     assert "sudo apt-get install liggghts" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad", ["2 2", "1 x 1", "0 * 1"])
+def test_bad_processors_grid_is_refused(tmp_path, bad):
+    with pytest.raises(ValueError, match="processors"):
+        mk.make_deck("bench20k", tmp_path, steps=10, fill_steps=10, processors=bad)
