@@ -163,8 +163,8 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
 
 
 def _state_figures(sim) -> dict:
-    return {"contacts_per_step": sim.contact_count(), "bytes_per_particle": sim.memory_bytes_per_particle(),
-            "pair_entries": sim.grid.pool.cap}
+    return {"contacts_per_step": sim.contact_count(), "bytes_per_slot": sim.memory_bytes_per_particle(),
+            "memory_bytes": sim.memory_bytes(), "pair_entries": sim.grid.pool.cap}
 
 
 def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, **extra) -> dict:
@@ -178,6 +178,8 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, 
         "ms_per_step": 1e3 * timed / steps,
         "particle_steps_per_s": n_mean * steps / timed,
         **state,
+        # all allocated bytes over the particles of the timed window (empty slots included)
+        "bytes_per_particle": int(math.ceil(state["memory_bytes"] / max(1.0, n_mean))),
         "compile_warmup_s": compile_s,
         "arch": runtime.actual_arch(),
         "precision": sim.precision,

@@ -877,10 +877,14 @@ class Simulation:
     def n_active(self) -> int:
         return self.particles.count()
 
-    def memory_bytes_per_particle(self) -> int:
-        """State + neighbour grid + contact history (pair pool, stash included), bytes allocated per particle slot."""
+    def memory_bytes(self) -> int:
+        """Bytes allocated for the particle state, neighbour grid and contact history (pair pool, stash included)."""
         grid = self.grid.nbytes if self.grid is not None else 0
-        return ParticleState.BYTES_PER_PARTICLE[self.precision] + int(math.ceil(grid / self.capacity))
+        return ParticleState.BYTES_PER_PARTICLE[self.precision] * self.capacity + grid
+
+    def memory_bytes_per_particle(self) -> int:
+        """:meth:`memory_bytes` per particle slot (per live particle: divide by the count instead)."""
+        return int(math.ceil(self.memory_bytes() / self.capacity))
 
     def __repr__(self) -> str:
         return (f"Simulation(particles={self.n_active}/{self.capacity}, walls={self.walls.count}, "

@@ -7,7 +7,8 @@ from typer.testing import CliRunner
 from taichi_dem.cli import app
 
 KEYS = {"case", "particles", "steps", "particle_steps_per_s", "ms_per_step", "bytes_per_particle", "arch",
-        "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps"}
+        "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps",
+        "bytes_per_slot", "memory_bytes"}
 PHASES = {"step_ms", "forces_ms", "walls_ms", "contacts_ms", "integrate_ms", "build_ms", "sensors_ms_per_step"}
 
 
@@ -22,6 +23,10 @@ def test_bench_json_schema(tmp_path):
     assert r["particle_steps_per_s"] > 0 and r["contacts_per_step"] > r["particles"]  # a packed bed
     assert r["particle_steps_per_s"] == r["particles"] * r["steps"] / r["seconds"] or abs(
         r["particle_steps_per_s"] * r["seconds"] / (r["particles"] * r["steps"]) - 1) < 0.01
+    # per particle: all allocated bytes over the live particles (at least the per-slot figure)
+    assert r["bytes_per_particle"] == -(-r["memory_bytes"] // r["particles"]) or abs(
+        r["bytes_per_particle"] * r["particles"] / r["memory_bytes"] - 1) < 0.01
+    assert r["bytes_per_particle"] >= r["bytes_per_slot"] > 100
     assert "tdem bench" in res.output
 
 
