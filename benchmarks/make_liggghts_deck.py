@@ -235,15 +235,22 @@ def wall_commands(g: geo.ExchangerGeometry, hroom: float) -> tuple[list[str], np
     return cmds, np.concatenate(tris), mapping
 
 
-#: default MPI grid: two ranks split the depth (y). Splitting the width (x, "* 1 1") cuts the hopper
-#: through the outlet and the middle tube; on the full seed deck LIGGGHTS' 2-rank flow then fell to
-#: 143.9 +- 6.1 g/s against 184.2 +- 9.3 at 1 rank; a split along z gave 163.7 +- 6.8 and along y
-#: 171.4 +- 9.1 (same settled state, 3825 + 5000 steps, window after 3825)
-PROCESSORS = "1 * 1"
+#: MPI grid (LIGGGHTS ``processors``) by preset. The width split ("* 1 1") is LIGGGHTS' fastest here and
+#: on bench20k its 2-rank flow agrees with its 1-rank flow (77.0 +- 7.0 vs 79.7 +- 7.3 g/s). On the full
+#: seed deck it cuts the hopper through the outlet and the middle tube, and the 2-rank flow fell to
+#: 143.9 +- 6.1 g/s against 184.2 +- 9.3 at 1 rank; splitting the height gave 163.7 +- 6.8 and the depth
+#: 171.4 +- 9.1 (same settled state, 3825 + 5000 steps, window after 3825): the depth split is used there.
+PROCESSORS = {"seed": "1 * 1"}
+DEFAULT_PROCESSORS = "* 1 1"
+
+
+def processors_for(preset: str) -> str:
+    """The MPI grid the benchmark uses for ``preset`` (see :data:`PROCESSORS`)."""
+    return PROCESSORS.get(preset, DEFAULT_PROCESSORS)
 
 
 def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int = 1,
-              cfg: RunConfig | None = None, thermo_every: int = 1000, processors: str = PROCESSORS) -> Path:
+              cfg: RunConfig | None = None, thermo_every: int = 1000, processors: str | None = None) -> Path:
     """Write the deck for ``preset`` into ``out_dir``; returns the path of ``exchanger.in``.
 
     Parameters
@@ -260,9 +267,10 @@ def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int
         tdem's run seed (lattice jitter); the LIGGGHTS insertion seeds are primes derived from it.
     cfg : RunConfig, optional
         tdem run config (default: tdem's defaults).
-    processors : str
-        LIGGGHTS ``processors`` grid, three of ``*`` or integers (default :data:`PROCESSORS`).
+    processors : str, optional
+        LIGGGHTS ``processors`` grid, three of ``*`` or integers (default: :func:`processors_for`).
     """
+    processors = processors or processors_for(preset)
     grid = processors.split()
     if len(grid) != 3 or not all(x == "*" or (x.isdigit() and int(x) > 0) for x in grid):
         raise ValueError(f"processors must be three of '*' or positive integers, e.g. '1 * 1', got {processors!r}")
@@ -443,7 +451,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--fill-steps", type=int, default=8000)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--processors", default=PROCESSORS, help="LIGGGHTS MPI grid (default: '%(default)s')")
+    ap.add_argument("--processors", default=None, help="LIGGGHTS MPI grid (default: by preset, processors_for)")
     a = ap.parse_args(argv)
     path = make_deck(a.preset, a.out, a.steps, a.fill_steps, a.seed, processors=a.processors)
     meta = json.loads((path.parent / "deck.json").read_text())

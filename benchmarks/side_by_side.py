@@ -41,7 +41,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from benchmarks.make_liggghts_deck import PROCESSORS, make_deck  # noqa: E402
+from benchmarks.make_liggghts_deck import make_deck  # noqa: E402
 from taichi_dem.sensors import batch_mean, mser_truncation  # noqa: E402
 
 CASES = {"20k": "bench20k", "full": "seed"}
@@ -211,7 +211,7 @@ def main(argv=None) -> int:
     ap.add_argument("--reuse-settle", action="store_true", help="reuse an earlier settle of the same deck")
     ap.add_argument("--deck-dir", type=Path, default=None)
     ap.add_argument("--processors", default=None,
-                    help="LIGGGHTS MPI grid (default: make_liggghts_deck.PROCESSORS, the depth split)")
+                    help="LIGGGHTS MPI grid (default: make_liggghts_deck.processors_for(preset))")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "side_by_side.json")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run [s]")
     a = ap.parse_args(argv)
@@ -249,7 +249,7 @@ def main(argv=None) -> int:
         # warm-up rounded up to whole recycle chunks, so the timed window is exactly --steps steps
         fill_steps, warmup = int(round(a.fill_s / dt)), every * math.ceil(round(a.flow_s / dt) / every)
         make_deck(preset, deck_dir, steps=warmup + a.steps, fill_steps=fill_steps, seed=a.seed,
-                  processors=a.processors or PROCESSORS)
+                  processors=a.processors)
         print(f"LIGGGHTS deck {deck_dir}; settle {fill_steps} steps, discharge {warmup} + {a.steps} timed steps "
               f"at ranks {cores}", flush=True)
         result["liggghts"] = run_liggghts(deck_dir, cores, a.timeout, a.reuse_settle, warmup_steps=warmup)

@@ -89,6 +89,11 @@ class NeighborGrid:
         self.skin_f[None] = self.skin
         self.reach_f = ti.field(fp, shape=())  # walls nearer than this get an entry
         self.reach_f[None] = self.skin + 1e-9
+        # per wall: the box outside which no centre is within the reach (set at each build, for
+        # the largest radius so far)
+        self.wall_lo = ti.Vector.field(3, fp, shape=max(1, walls.count))
+        self.wall_hi = ti.Vector.field(3, fp, shape=max(1, walls.count))
+        self._box_margin = None
         cap = state.capacity
         self.quantum = max(64, cap // 2)
         # initial pool: max_neighbors / 4 entries per particle (a pair is held once: half the
@@ -231,16 +236,20 @@ class NeighborGrid:
         """1 if wall id k is within the reach of a particle at p, radius r."""
         wl = self.walls
         d = -1.0
-        nv = ti.Vector([0.0, 0.0, 0.0])
-        if k < wl.n_planes:
-            d, nv = wl.plane_gap(k, p, r)
-        elif k < wl.n_planes + wl.n_cyl:
-            d, nv = wl.cylinder_gap(k - wl.n_planes, p, r)
-        else:
-            d, nv = wl.slot_gap(k - wl.n_planes - wl.n_cyl, p, r)
-        # between builds no particle moves more than skin/2 and every gap is 1-Lipschitz in
-        # position, so a wall beyond the reach cannot be touched before the next build
-        return ti.select(d > -self.reach_f[None], 1, 0)
+        near = 0
+        # most walls are far from most particles: the exact gap only inside the wall's reach box
+        if all(p >= self.wall_lo[k]) and all(p <= self.wall_hi[k]):
+            nv = ti.Vector([0.0, 0.0, 0.0])
+            if k < wl.n_planes:
+                d, nv = wl.plane_gap(k, p, r)
+            elif k < wl.n_planes + wl.n_cyl:
+                d, nv = wl.cylinder_gap(k - wl.n_planes, p, r)
+            else:
+                d, nv = wl.slot_gap(k - wl.n_planes - wl.n_cyl, p, r)
+            # between builds no particle moves more than skin/2 and every gap is 1-Lipschitz in
+            # position, so a wall beyond the reach cannot be touched before the next build
+            near = ti.select(d > -self.reach_f[None], 1, 0)
+        return near
 
     @ti.kernel
     def _sweep(self, n: ti.i32, cs: ti.template(), L: ti.template(), K: ti.template(), ser: ti.template()):
@@ -265,19 +274,26 @@ class NeighborGrid:
                 w = c
                 ci = self.cell_coord(pi)
                 skin = self.skin_f[None]
-                for dz, dy, dx in ti.ndrange((-1, 2), (-1, 2), (-1, 2)):
-                    cc = ci + ti.Vector([dx, dy, dz])
-                    if all(cc >= 0) and all(cc < self.dims[None]):
-                        cid = self.cell_id(cc)
-                        for s in range(cs[cid], cs[cid + 1]):
+                d = self.dims[None]
+                # the 27 cells as 9 runs of 3 cells along x, which are neighbours in the sorted ids:
+                # a few long loops instead of 27 of ~2 candidates, each ending in a mispredicted branch
+                x0 = ti.max(ci[0] - 1, 0)
+                x1 = ti.min(ci[0] + 1, d[0] - 1)
+                for dz, dy in ti.ndrange((-1, 2), (-1, 2)):
+                    cy = ci[1] + dy
+                    cz = ci[2] + dz
+                    if 0 <= cy < d[1] and 0 <= cz < d[2]:
+                        base = d[0] * (cy + d[1] * cz)
+                        for q in range(cs[base + x0], cs[base + x1 + 1]):
                             # branch-free: j > i is a coin toss the branch predictor loses
-                            j = self.sorted_ids[s]
+                            j = self.sorted_ids[q]
                             cut = ri + self.state.radius[j] + skin
                             near = (j > i) & ((self.state.pos[j] - pi).norm_sqr() < cut * cut)
                             buf[ti.min(c, K - 1)] = j
                             c += ti.select(near, 1, 0)
-                ti.atomic_max(self.needed[None], c)
-                if c <= K:
+                if c > K:  # rare: an atomic per particle on one shared line would cost more than the row
+                    ti.atomic_max(self.needed[None], c)
+                else:
                     # insertion sort of the partners by id: a fixed summation order
                     for a in range(w + 1, c):
                         key = buf[a]
@@ -372,6 +388,14 @@ class NeighborGrid:
     def build(self, r_max: float) -> None:
         """Rebuild the pair pool for the active particles (history preserved)."""
         n = self.state.high
+        # 10 µm more than the reach: rounding of the f32 box test stays on the safe side
+        margin = float(r_max) + float(self.reach_f[None]) + 1e-5
+        if margin != self._box_margin:
+            lo, hi = self.walls.reach_boxes(margin)
+            dtype = np.float32 if self.fp == ti.f32 else np.float64
+            self.wall_lo.from_numpy(lo.astype(dtype))
+            self.wall_hi.from_numpy(hi.astype(dtype))
+            self._box_margin = margin
         self._bbox(n, self.serial)
         lo, hi = self.lo[None].to_numpy(), self.hi[None].to_numpy()
         if not np.all(np.isfinite(lo)) or np.any(lo > hi):  # no active particle

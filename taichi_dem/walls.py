@@ -58,6 +58,30 @@ def _in_plane_axis(normal: np.ndarray, u_axis, what: str) -> np.ndarray:
     return u / np.linalg.norm(u)
 
 
+#: an unbounded side of a reach box [m]
+UNBOUNDED = 1e30
+
+
+def _half_space_box(point, normal, margin: float):
+    """Reach box of an unbounded plane: a half-infinite slab if the normal is along an axis
+    (contact needs the centre at most ``margin`` in front of the plane; behind it always touches),
+    else all of space."""
+    lo, hi = np.full(3, -UNBOUNDED), np.full(3, UNBOUNDED)
+    a = int(np.argmax(np.abs(normal)))
+    if abs(abs(normal[a]) - 1.0) < 1e-12:
+        if normal[a] > 0:
+            hi[a] = point[a] + margin
+        else:
+            lo[a] = point[a] - margin
+    return lo, hi
+
+
+def _rect_box(point, u, v, hu: float, hv: float, margin: float):
+    """Axis-aligned box around a rectangle (centre, half extents along u and v), grown by ``margin``."""
+    ext = hu * np.abs(u) + hv * np.abs(v)
+    return point - ext - margin, point + ext + margin
+
+
 @dataclass(frozen=True)
 class Plane:
     """Half-space wall, or a one-sided rectangle when ``half_size`` is given."""
@@ -80,6 +104,14 @@ class Plane:
         u = _in_plane_axis(n, self.u_axis, f"Plane {self.name!r}")
         return _vec(self.point, "Plane.point"), n, u, np.cross(n, u)
 
+    def reach_box(self, margin: float):
+        """(lo, hi) of an axis-aligned box holding every centre whose gap to this wall exceeds
+        −(margin − r) for radius r (margin = r_max + reach); outside it no contact is possible."""
+        p, n, u, v = self.frame()
+        if self.half_size is None:
+            return _half_space_box(p, n, margin)
+        return _rect_box(p, u, v, self.half_size[0], self.half_size[1], margin)
+
 
 @dataclass(frozen=True)
 class Cylinder:
@@ -100,6 +132,17 @@ class Cylinder:
             raise ConfigError(f"Cylinder {self.name!r}: radius must be > 0 m, got {self.radius}")
         if not self.length > 0:
             raise ConfigError(f"Cylinder {self.name!r}: length must be > 0 m, got {self.length}")
+
+    def reach_box(self, margin: float):
+        """See :meth:`Plane.reach_box`: the box of the two end discs, grown by ``margin``; all of
+        space for a container, whose solid reaches out radially without end."""
+        if self.inside:
+            return np.full(3, -UNBOUNDED), np.full(3, UNBOUNDED)
+        a = _unit(self.axis, "Cylinder.axis")
+        c = _vec(self.center, "Cylinder.center")
+        disc = self.radius * np.sqrt(np.clip(1.0 - a * a, 0.0, 1.0))
+        ends = np.stack([c - 0.5 * self.length * a, c + 0.5 * self.length * a])
+        return ends.min(0) - disc - margin, ends.max(0) + disc + margin
 
 
 @dataclass(frozen=True)
@@ -128,6 +171,15 @@ class Slot:
         n = _unit(self.normal, "Slot.normal")
         u = _in_plane_axis(n, self.u_axis, f"Slot {self.name!r}")
         return _vec(self.point, "Slot.point"), n, u, np.cross(n, u)
+
+    def reach_box(self, margin: float):
+        """See :meth:`Plane.reach_box`; open or closed alike (the gate changes while running): a
+        floor is an unbounded plane whose aperture walls reach down without end, a floorless slot
+        only its gate rectangle."""
+        p, n, u, v = self.frame()
+        if self.floor:
+            return _half_space_box(p, n, margin)
+        return _rect_box(p, u, v, 0.5 * self.width, 0.5 * self.length, margin)
 
 
 _SPEC_TYPES = {"plane": Plane, "cylinder": Cylinder, "slot": Slot}

@@ -61,6 +61,12 @@ class WallSet:
             self.sl_half[k] = (0.5 * w.width, 0.5 * w.length)
             self.sl_open[k], self.sl_floor[k] = int(w.open), int(w.floor)
 
+    def reach_boxes(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), one row per wall id: centres outside a wall's box cannot be within
+        ``margin`` − r of touching it (see :meth:`Plane.reach_box`)."""
+        boxes = [w.reach_box(margin) for w in self.ordered] or [(np.zeros(3), np.zeros(3))]
+        return np.array([b[0] for b in boxes]), np.array([b[1] for b in boxes])
+
     # -- host-side control -------------------------------------------------------------
     def slot_index(self, name: str) -> int:
         for k, w in enumerate(self.slots):

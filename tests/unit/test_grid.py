@@ -117,3 +117,41 @@ def test_long_rows_grow_the_sweep_buffer():
     sim._setup()
     assert sim.grid.k_row > k0
     assert sim.grid.pairs_numpy() == brute_force(pos, rad, 0.002)
+
+
+def test_wall_reach_boxes_skip_no_wall_within_reach():
+    """The sweep tests a wall's exact gap only inside its reach box: the wall entries must be the
+    ones an unfiltered sweep finds, for every wall kind (boxes are conservative)."""
+    from taichi_dem import Cylinder, Plane, Slot
+
+    reset()
+    rng = np.random.default_rng(7)
+    s3 = 1 / np.sqrt(3)
+    walls = [Plane((0, 0, 0), (0, 0, 1), "m"), Plane((0.05, 0, 0), (-1, 0, 0), "m"),
+             Plane((0.02, 0.02, 0.02), (s3, s3, s3), "m"),  # tilted, unbounded: no box
+             Plane((0.03, 0.02, 0.03), (0.6, 0, 0.8), "m", u_axis=(0, 1, 0), half_size=(0.008, 0.006)),
+             Cylinder((0.025, 0.025, 0.02), (0.3, 1.0, 0.2), 0.006, 0.02, "m"),
+             Cylinder((0.02, 0.02, 0.03), (0, 0, 1), 0.01, 0.02, "m", inside=True),
+             Slot((0.03, 0.03, 0.045), (0, 0, -1), (1, 0, 0), 0.01, 0.02, "m", name="top", floor=True),
+             Slot((0.01, 0.04, 0.01), (0, 0, 1), (1, 0, 0), 0.008, 0.01, "m", name="gate", floor=False)]
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.3)], walls=walls, capacity=3000, skin=0.0015,
+                     gravity=(0, 0, 0), precision="f32")
+    sim.add_particles(rng.uniform(-0.005, 0.055, (3000, 3)), 0.001, "m")
+    sim._setup()
+    g = sim.grid
+
+    def wall_rows():
+        r = g.rows_numpy(sim.particles.high)
+        return [tuple(r["key"][r["start"][i]:r["start"][i + 1]][r["key"][r["start"][i]:r["start"][i + 1]] < 0])
+                for i in range(sim.particles.high)]
+
+    boxed = wall_rows()
+    lo, hi = g.walls.reach_boxes(g._box_margin)
+    pos = sim.state()["position"]
+    inside = np.all((pos[:, None, :] >= lo[None]) & (pos[:, None, :] <= hi[None]), axis=2)
+    assert inside.mean() < 0.5  # the boxes do skip most particle-wall tests
+    g.walls.reach_boxes = lambda m: (np.full((len(walls), 3), -1e30), np.full((len(walls), 3), 1e30))
+    g._box_margin = None
+    g.build(sim._r_max)
+    assert wall_rows() == boxed
+    assert sum(len(w) for w in boxed) > 300  # many wall entries of every kind were compared
