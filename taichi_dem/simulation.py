@@ -339,9 +339,10 @@ class Simulation:
         return f, t, p
 
     @ti.func
-    def _pair(self, i, j, pi, ri, ft_old, mr_old, dt):
-        """Contact of i with particle j: (touching, force on i, torque on i, torque on j, ft_new,
-        mr_new); j feels −force."""
+    def _pair(self, j, pi, ri, vi, wi, mi, ii, mat_i, ft_old, mr_old, dt):
+        """Contact of particle i (position, radius, velocity, spin, mass, inertia about the centre +
+        m r² and material, read once per row by the caller) with particle j: (touching, force on i,
+        torque on i, torque on j, ft_new, mr_new); j feels −force. All zero when not touching."""
         st = self.particles
         touching = 0
         df = ti.Vector([0.0, 0.0, 0.0])
@@ -360,16 +361,14 @@ class Simulation:
             if delta > 0.0 and dist > 0.0:
                 touching = 1
                 nv = dvec / dist
-                mi = st.mass[i]
                 mj = st.mass[j]
                 r_star = ri * rj / (ri + rj)
                 m_star = mi * mj / (mi + mj)
-                ii = st.inertia[i] + mi * ri * ri
                 ij = st.inertia[j] + mj * rj * rj
                 i_roll = ii * ij / (ii + ij)
-                p = self.pair[st.material[i], st.material[j]]
+                p = self.pair[mat_i, st.material[j]]
                 df, dm, dmj, fh, mh = self._resolve_contact(
-                    delta, nv, st.vel[i], st.vel[j], st.omega[i], st.omega[j],
+                    delta, nv, vi, st.vel[j], wi, st.omega[j],
                     ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
                     ft_old, mr_old, dt)
         return touching, df, dm, dmj, fh, mh
@@ -381,15 +380,22 @@ class Simulation:
         st = self.particles
         zero = ti.Vector([0.0, 0.0, 0.0])
         if st.active[i] == 1:
-            f = st.mass[i] * self.gravity[None]
+            mi = st.mass[i]
+            f = mi * self.gravity[None]
             t = ti.Vector([0.0, 0.0, 0.0])
             pi = st.pos[i]
             ri = st.radius[i]
             df, dm, p0 = self._walls_i(i, L, pi, ri, dt)
             f += df
             t += dm
+            # i's own values once per row: the pool writes below may alias them for the compiler
+            vi = st.vel[i]
+            wi = st.omega[i]
+            ii = st.inertia[i] + mi * ri * ri
+            mat_i = st.material[i]
             for p in range(p0, L.start[i + 1]):
-                touching, df2, dm2, dmj, fh, mh = self._pair(i, L.key[p], pi, ri, L.ft[p], L.mr[p], dt)
+                touching, df2, dm2, dmj, fh, mh = self._pair(L.key[p], pi, ri, vi, wi, mi, ii, mat_i,
+                                                             L.ft[p], L.mr[p], dt)
                 L.ft[p] = fh  # zero when the contact is open: history dropped
                 L.mr[p] = mh
                 L.fa[p] = -df2
