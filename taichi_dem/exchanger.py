@@ -151,17 +151,18 @@ class ExchangerRun:
     # ------------------------------------------------------------------ filling
     def _estimate_capacity(self) -> int:
         if self.cfg.run.fill == "lattice":
-            # the lattice fill is the most particles this run holds at once (the settled bed is
-            # struck off below it; top-up and recycling refill free slots): size to it, 2 % spare,
-            # so no memory goes to slots never used. A copy of the generator: the run's own
-            # random stream is left as it is.
+            # the most this run holds at once: the lattice at the start, or a settled bed topped up
+            # to the rim (at most random close packing, 0.64, of the particle space), 2 % spare; no
+            # memory for slots that are never used. The lattice is drawn from a copy of the
+            # generator: the run's own random stream is left as it is.
             rng = self.rng
             self.rng = copy.deepcopy(rng)
             try:
                 n = len(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
             finally:
                 self.rng = rng
-            return int(1.02 * n) + 64
+            dense = 0.64 * self.g.free_volume() / (4 / 3 * math.pi * self.r**3)
+            return int(1.02 * max(n, dense)) + 64
         v_p = 4 / 3 * math.pi * self.r**3
         lattice_vol = self.g.free_volume() + self.g.width * self.g.depth * self.headroom
         return int(1.15 * lattice_vol * (math.pi / 6) / v_p / 1.05**3) + 1000

@@ -36,6 +36,8 @@ def test_mass_flow_does_not_depend_on_reduced_stiffness(tmp_path):
 def test_recycling_keeps_the_bed_full_and_counts_residence(tmp_path):
     s = run_exchanger(mini(discharge_s=0.6), tmp_path / "r")
     n_fill = s["fill"]["particles"]
+    # the top-up filled the bed to the rim, not until the slots ran out (capacity is sized to the run)
+    assert n_fill < 0.97 * s["simulation"]["capacity"]
     assert s["discharge"]["discharged_particles"] > 50
     assert abs(s["steady"]["particles"]["mean"] - n_fill) < 0.03 * n_fill
     assert s["residence_time"]["initial"]["n"] > 0
