@@ -219,9 +219,11 @@ def wall_commands(g: geo.ExchangerGeometry, hroom: float) -> tuple[list[str], np
             cx, _, cz = sp["center"]
             if not np.allclose(sp["axis"], (0.0, 1.0, 0.0)) or abs(sp["length"] - g.depth) > 1e-12:
                 raise ValueError(f"wall {name}: only full-depth cylinders along y are supported")
+            # LIGGGHTS' axis coordinates c1 c2 are those of dims (axis+1)%3 and (axis+2)%3
+            # (primitive_wall_definitions.h, Dim<dim>): z then x for a y cylinder, not x then z
             cmds.append(f"fix w_{name} all wall/gran {WALL_STYLE} primitive type {mtype[sp['material']]} "
-                        f"ycylinder {sp['radius']:.10g} {cx:.10g} {cz:.10g}")
-            mapping.append({"tdem": name, "liggghts": f"primitive ycylinder {sp['radius']:.10g} {cx:.10g} {cz:.10g}",
+                        f"ycylinder {sp['radius']:.10g} {cz:.10g} {cx:.10g}")
+            mapping.append({"tdem": name, "liggghts": f"primitive ycylinder {sp['radius']:.10g} {cz:.10g} {cx:.10g}",
                             "type": mtype[sp["material"]]})
         elif kind == "slot":
             if sp["floor"]:

@@ -120,8 +120,10 @@ def test_walls_match_specs(deck):
     _, out, meta = deck
     g = mk.load_case_geometry("bench20k")
     setup = (out / "setup.in").read_text()
+    # LIGGGHTS reads a y cylinder's axis as (z, x): c1, c2 are dims (1+1)%3 and (1+2)%3 (Dim<dim> in
+    # primitive_wall_definitions.h); the deck once wrote (x, z) and its tubes stood elsewhere
     cyl = re.findall(r"ycylinder (\S+) (\S+) (\S+)", setup)
-    got = np.array(sorted((float(r), float(x), float(z)) for r, x, z in cyl))
+    got = np.array(sorted((float(r), float(x), float(z)) for r, z, x in cyl))
     want = np.array(sorted((t.radius, t.x, t.z) for t in g.tubes))
     assert got.shape == want.shape and np.allclose(got, want, rtol=0, atol=1e-12)
     assert "primitive type 3 yplane 0\n" in setup  # glass front
