@@ -237,12 +237,12 @@ def wall_commands(g: geo.ExchangerGeometry, hroom: float) -> tuple[list[str], np
     return cmds, np.concatenate(tris), mapping
 
 
-#: MPI grid (LIGGGHTS ``processors``) by preset. The width split ("* 1 1") is LIGGGHTS' fastest here and
-#: on bench20k its 2-rank flow agrees with its 1-rank flow (77.0 +- 7.0 vs 79.7 +- 7.3 g/s). On the full
-#: seed deck it cuts the hopper through the outlet and the middle tube, and the 2-rank flow fell to
-#: 143.9 +- 6.1 g/s against 184.2 +- 9.3 at 1 rank; splitting the height gave 163.7 +- 6.8 and the depth
-#: 171.4 +- 9.1 (same settled state, 3825 + 5000 steps, window after 3825): the depth split is used there.
-PROCESSORS = {"seed": "1 * 1"}
+#: MPI grid (LIGGGHTS ``processors``) by preset; others DEFAULT_PROCESSORS, the width split, LIGGGHTS'
+#: fastest here. With the deck's tubes misplaced (axis coordinates swapped, fixed since) the full seed
+#: deck's 2-rank flow depended on the grid (143.9 +- 6.1 g/s width split, 171.4 +- 9.1 depth split,
+#: 184.2 +- 9.3 at 1 rank); with the tubes in place the width split agrees (172.8 +- 15.7 vs 159.3 +- 14.2
+#: g/s at 1 rank, tdem 182.3 +- 11.4), so no preset needs another grid now.
+PROCESSORS: dict[str, str] = {}
 DEFAULT_PROCESSORS = "* 1 1"
 
 
