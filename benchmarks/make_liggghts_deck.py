@@ -237,22 +237,15 @@ def wall_commands(g: geo.ExchangerGeometry, hroom: float) -> tuple[list[str], np
     return cmds, np.concatenate(tris), mapping
 
 
-#: MPI grid (LIGGGHTS ``processors``) by preset; others DEFAULT_PROCESSORS, the width split, LIGGGHTS'
-#: fastest here. With the deck's tubes misplaced (axis coordinates swapped, fixed since) the full seed
-#: deck's 2-rank flow depended on the grid (143.9 +- 6.1 g/s width split, 171.4 +- 9.1 depth split,
-#: 184.2 +- 9.3 at 1 rank); with the tubes in place the width split agrees (172.8 +- 15.7 vs 159.3 +- 14.2
-#: g/s at 1 rank, tdem 182.3 +- 11.4), so no preset needs another grid now.
-PROCESSORS: dict[str, str] = {}
-DEFAULT_PROCESSORS = "* 1 1"
-
-
-def processors_for(preset: str) -> str:
-    """The MPI grid the benchmark uses for ``preset`` (see :data:`PROCESSORS`)."""
-    return PROCESSORS.get(preset, DEFAULT_PROCESSORS)
+#: default MPI grid (LIGGGHTS ``processors``): the width split, LIGGGHTS' fastest here. With the deck's
+#: tubes misplaced (axis coordinates swapped, fixed since) the full seed deck's 2-rank flow depended on
+#: the grid (143.9 +- 6.1 g/s width split, 171.4 +- 9.1 depth split, 184.2 +- 9.3 at 1 rank); with the
+#: tubes in place the width split agrees (172.8 +- 15.7 vs 159.3 +- 14.2 g/s at 1 rank, tdem 182.3 +- 11.4)
+PROCESSORS = "* 1 1"
 
 
 def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int = 1,
-              cfg: RunConfig | None = None, thermo_every: int = 1000, processors: str | None = None) -> Path:
+              cfg: RunConfig | None = None, thermo_every: int = 1000, processors: str = PROCESSORS) -> Path:
     """Write the deck for ``preset`` into ``out_dir``; returns the path of ``exchanger.in``.
 
     Parameters
@@ -269,10 +262,9 @@ def make_deck(preset: str, out_dir: Path, steps: int, fill_steps: int, seed: int
         tdem's run seed (lattice jitter); the LIGGGHTS insertion seeds are primes derived from it.
     cfg : RunConfig, optional
         tdem run config (default: tdem's defaults).
-    processors : str, optional
-        LIGGGHTS ``processors`` grid, three of ``*`` or integers (default: :func:`processors_for`).
+    processors : str
+        LIGGGHTS ``processors`` grid, three of ``*`` or integers (default :data:`PROCESSORS`).
     """
-    processors = processors or processors_for(preset)
     grid = processors.split()
     if len(grid) != 3 or not all(x == "*" or (x.isdigit() and int(x) > 0) for x in grid):
         raise ValueError(f"processors must be three of '*' or positive integers, e.g. '1 * 1', got {processors!r}")
@@ -453,7 +445,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--fill-steps", type=int, default=8000)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--processors", default=None, help="LIGGGHTS MPI grid (default: by preset, processors_for)")
+    ap.add_argument("--processors", default=PROCESSORS, help="LIGGGHTS MPI grid (default: '%(default)s')")
     a = ap.parse_args(argv)
     path = make_deck(a.preset, a.out, a.steps, a.fill_steps, a.seed, processors=a.processors)
     meta = json.loads((path.parent / "deck.json").read_text())

@@ -41,7 +41,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from benchmarks.make_liggghts_deck import make_deck  # noqa: E402
+from benchmarks.make_liggghts_deck import PROCESSORS, make_deck  # noqa: E402
 from taichi_dem.sensors import batch_mean, mser_truncation  # noqa: E402
 
 CASES = {"20k": "bench20k", "full": "seed"}
@@ -130,9 +130,9 @@ def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_se
     """Settle once, then the discharge at each rank count; speed and flow over the steps after
     ``warmup_steps`` (the flow development, untimed as in ``tdem bench``)."""
     meta = json.loads((deck_dir / "deck.json").read_text())
-    settle_key = {k: meta.get(k) for k in ("preset", "seed", "fill_steps", "lattice_particles", "dt_s", "processors")}
+    settle_key = {k: meta[k] for k in ("preset", "seed", "fill_steps", "lattice_particles", "dt_s", "processors")}
     stamp = deck_dir / "settled.json"
-    out: dict = {"deck": str(deck_dir), "processors": meta.get("processors"), "dt_s": meta["dt_s"], "runs": []}
+    out: dict = {"deck": str(deck_dir), "processors": meta["processors"], "dt_s": meta["dt_s"], "runs": []}
     have = (reuse_settle and (deck_dir / "settled.restart").exists() and stamp.exists()
             and json.loads(stamp.read_text()) == settle_key)
     if have:
@@ -210,8 +210,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tdem-arg", action="append", default=[], help="extra argument for tdem bench (repeatable)")
     ap.add_argument("--reuse-settle", action="store_true", help="reuse an earlier settle of the same deck")
     ap.add_argument("--deck-dir", type=Path, default=None)
-    ap.add_argument("--processors", default=None,
-                    help="LIGGGHTS MPI grid (default: make_liggghts_deck.processors_for(preset))")
+    ap.add_argument("--processors", default=PROCESSORS, help="LIGGGHTS MPI grid (default: '%(default)s')")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "side_by_side.json")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per run [s]")
     a = ap.parse_args(argv)

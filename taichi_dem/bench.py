@@ -163,7 +163,7 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
 
 
 def _state_figures(sim) -> dict:
-    return {"contacts_per_step": sim.contact_count(), "bytes_per_slot": sim.memory_bytes_per_particle(),
+    return {"contacts_per_step": sim.contact_count(), "bytes_per_slot": sim.memory_bytes_per_slot(),
             "memory_bytes": sim.memory_bytes(), "pair_entries": sim.grid.pool.cap}
 
 

@@ -155,12 +155,8 @@ class ExchangerRun:
             # to the rim (at most random close packing, 0.64, of the particle space), 2 % spare; no
             # memory for slots that are never used. The lattice is drawn from a copy of the
             # generator: the run's own random stream is left as it is.
-            rng = self.rng
-            self.rng = copy.deepcopy(rng)
-            try:
-                n = len(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
-            finally:
-                self.rng = rng
+            z_top = self.g.height + self.headroom - 2 * self.r_max
+            n = len(self.lattice_points(z_top, rng=copy.deepcopy(self.rng)))
             dense = 0.64 * self.g.free_volume() / (4 / 3 * math.pi * self.r**3)
             return int(1.02 * max(n, dense)) + 64
         v_p = 4 / 3 * math.pi * self.r**3
@@ -174,15 +170,16 @@ class ExchangerRun:
     def _bands(self, z):
         return np.clip((z / self.g.height * BAND_COUNT).astype(int), 0, BAND_COUNT - 1)
 
-    def lattice_points(self, z_top):
-        """Simple-cubic lattice (spacing 1.05 d_max, jittered) filling the fluid space up to z_top."""
+    def lattice_points(self, z_top, rng=None):
+        """Simple-cubic lattice (spacing 1.05 d_max, jittered) filling the fluid space up to z_top; the
+        jitter is drawn from ``rng`` (default: the run's generator)."""
         s = 2 * self.r_max * 1.05
         rm = self.r_max
         xs = np.arange(rm * 1.02, self.g.width - rm, s)
         ys = np.arange(rm * 1.02, self.g.depth - rm, s)
         zs = np.arange(rm * 1.02, z_top, s)
         x, y, z = (a.ravel() for a in np.meshgrid(xs, ys, zs, indexing="ij"))
-        jitter = 0.02 * rm * self.rng.uniform(-1, 1, (len(x), 3))
+        jitter = 0.02 * rm * (self.rng if rng is None else rng).uniform(-1, 1, (len(x), 3))
         x, y, z = x + jitter[:, 0], y + jitter[:, 1], z + jitter[:, 2]
         ok = self.space.clearance(x, z, rm * 1.01) & (y >= rm) & (y <= self.g.depth - rm)
         return np.stack([x[ok], y[ok], z[ok]], 1)

@@ -235,10 +235,10 @@ class NeighborGrid:
     def _wall_near(self, k, p, r):
         """1 if wall id k is within the reach of a particle at p, radius r."""
         wl = self.walls
-        d = -1.0
         near = 0
         # most walls are far from most particles: the exact gap only inside the wall's reach box
         if all(p >= self.wall_lo[k]) and all(p <= self.wall_hi[k]):
+            d = -1.0
             nv = ti.Vector([0.0, 0.0, 0.0])
             if k < wl.n_planes:
                 d, nv = wl.plane_gap(k, p, r)

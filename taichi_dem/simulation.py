@@ -888,7 +888,7 @@ class Simulation:
         grid = self.grid.nbytes if self.grid is not None else 0
         return ParticleState.BYTES_PER_PARTICLE[self.precision] * self.capacity + grid
 
-    def memory_bytes_per_particle(self) -> int:
+    def memory_bytes_per_slot(self) -> int:
         """:meth:`memory_bytes` per particle slot (per live particle: divide by the count instead)."""
         return int(math.ceil(self.memory_bytes() / self.capacity))
 

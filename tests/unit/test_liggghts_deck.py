@@ -60,7 +60,7 @@ def test_expected_commands(deck):
     for s in (t["settle.in"], t["discharge.in"]):
         assert "atom_style granular" in s and "units si" in s and "communicate single vel yes" in s
         assert f"processors {meta['processors']}" in s
-    assert meta["processors"] == mk.processors_for("bench20k") == mk.processors_for("seed") == "* 1 1"
+    assert meta["processors"] == mk.PROCESSORS == "* 1 1"
     settle = t["settle.in"]
     assert f"wall/gran {style} primitive type 2 zplane 0.0" in settle  # closed outlet
     assert "unfix floor" in settle and f"run {meta['fill_steps']}" in settle and "write_restart" in settle
