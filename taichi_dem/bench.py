@@ -91,10 +91,12 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     r.st.t_open = sim.time
     r.st.last_discharge_t = sim.time
     r._advance_phase(flow_s, "discharge")
-    # timed window: steps in chunks of the recycle interval; recycling itself is not timed
+    # timed window: steps in chunks of the recycle interval; recycling itself is not timed, the
+    # sort by cell (every sort_interval_s, as in a run) is: it is part of the engine's work, as
+    # LIGGGHTS' atom sort is part of its loop
     chunk = max(1, int(round(cfg.run.recycle_interval_s / sim.dt)))
     m0, t_sim0 = r.st.discharged_mass, sim.time
-    builds0 = sim.grid.builds
+    builds0, sorts0 = sim.grid.builds, r.sorts
     timed = 0.0
     done = 0
     counts = []
@@ -111,6 +113,10 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
         r._collect_discharge()
         chunk_mass.append((r.st.discharged_mass - m_before, k * sim.dt))
         r._recycle()
+        if cfg.run.sort_interval_s > 0 and sim.time - r.t_sorted >= cfg.run.sort_interval_s - 0.5 * sim.dt:
+            t1 = time.perf_counter()
+            r._sort()
+            timed += time.perf_counter() - t1
     t_window = sim.time - t_sim0
     q = 1e3 * (r.st.discharged_mass - m0) / t_window
     rates = np.array([1e3 * m / t for m, t in chunk_mass])
@@ -124,7 +130,7 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     phases["build_per_step_ms"] = phases["build_ms"] * (sim.grid.builds - builds0) / max(1, steps)
     return _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state,
                    mass_flow_gps=q, mass_flow_err_gps=q_err, window_s=t_window,
-                   rebuilds=sim.grid.builds - builds0, geometry=preset)
+                   rebuilds=sim.grid.builds - builds0, sorts=r.sorts - sorts0, geometry=preset)
 
 
 def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int = 100, arch: str = "cpu",

@@ -13,6 +13,7 @@ Example (every key optional; these are the defaults)::
     settle_s = 0.6              # filling/settling time with the outlet closed
     discharge_s = 3.0           # simulated time with the outlet open
     recycle = true              # re-insert discharged particles at the top (keep the bed full)
+    sort_interval_s = 0.1       # renumber the particles by grid cell this often (memory locality); 0: never
 
     [particles]
     diameter_mm = 4.0
@@ -136,6 +137,7 @@ class RunSection:
     discharge_s: float = 3.0
     recycle: bool = True
     recycle_interval_s: float = 0.02
+    sort_interval_s: float = 0.1
     dt: float | None = None
     jam_time_s: float = 1.0
     max_particles: int | None = None
@@ -146,7 +148,7 @@ class RunSection:
         _check(self.precision in ("f32", "f64"), f"run.precision must be 'f32' or 'f64', got {self.precision!r}")
         _check(self.execution in ("auto", "serial", "threads", "parallel"),
                f"run.execution must be 'auto', 'serial', 'threads' or 'parallel', got {self.execution!r}")
-        for k in ("settle_s", "discharge_s", "recycle_interval_s", "jam_time_s"):
+        for k in ("settle_s", "discharge_s", "recycle_interval_s", "sort_interval_s", "jam_time_s"):
             _check(getattr(self, k) >= 0, f"run.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
         _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")

@@ -142,6 +142,8 @@ class ExchangerRun:
         self.st.recycled = np.zeros(self.capacity, bool)
         self.rows: list[dict] = []
         self.timings = {"fill_s": 0.0, "discharge_s": 0.0, "output_s": 0.0}
+        self.sorts = 0  # sorts by cell so far, the last at sim time t_sorted
+        self.t_sorted = 0.0
         self.status = "running"
         self.message = ""
         self._prev = None
@@ -325,6 +327,8 @@ class ExchangerRun:
             cands.append(self._next_multiple(t, o.checkpoint_interval_s))
         if self.st.phase == "discharge":
             cands.append(self._next_multiple(t, self.cfg.run.recycle_interval_s))
+        if self.cfg.run.sort_interval_s > 0:
+            cands.append(self._next_multiple(t, self.cfg.run.sort_interval_s))
         return min(cands)
 
     @staticmethod
@@ -344,6 +348,8 @@ class ExchangerRun:
         self._collect_discharge()
         if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
             self._recycle()
+        if self._due(t, self.cfg.run.sort_interval_s, dt):
+            self._sort()
         t0 = _time.perf_counter()
         if self._due(t, o.sensor_interval_s, dt):
             self._sample()
@@ -376,6 +382,20 @@ class ExchangerRun:
     def _recycle(self):
         if self.cfg.run.recycle and self.st.pending > 0:
             self.st.pending -= self._insert_top(self.st.pending, recycled=True)
+
+    def _sort(self):
+        """Renumber the particles by grid cell (:meth:`Simulation.sort_by_cell`); the run's arrays
+        indexed by slot follow."""
+        t0 = _time.perf_counter()
+        perm = self.sim.sort_by_cell()
+        st = self.st
+        st.t_insert, st.generation, st.recycled = st.t_insert[perm], st.generation[perm], st.recycled[perm]
+        if self._prev is not None:
+            t_prev, pos_prev, gen_prev, act_prev = self._prev
+            self._prev = (t_prev, pos_prev[perm], gen_prev[perm], act_prev[perm])
+        self.timings["sort_s"] = self.timings.get("sort_s", 0.0) + _time.perf_counter() - t0
+        self.sorts += 1
+        self.t_sorted = self.sim.time
 
     def _sample(self):
         s = self.sim.state()

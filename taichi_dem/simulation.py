@@ -804,6 +804,74 @@ class Simulation:
         self._discharged = []
         return out
 
+    # ------------------------------------------------------------------ memory order
+    def sort_by_cell(self) -> np.ndarray:
+        """Renumber the particles in the order of their grid cell, for memory locality.
+
+        A flowing bed scatters neighbours in memory: slots freed at the outlet are refilled at the
+        top, so the partners of a particle end up anywhere in the arrays (LAMMPS sorts its atoms by
+        bin for the same reason, ``atom_modify sort``). After the sort the active particles hold
+        slots ``0 .. n−1`` in the order of their cell of the last neighbour build (x fastest, as the
+        sweep visits the cells; ties by old slot), and the free slots follow.
+
+        Every particle array moves with its particle (forces too: the step goes on from them);
+        contact histories move with their pairs, a pair whose owner (lower slot) changes is held by
+        the other partner with its springs negated (the partner feels −ft, −mr). Removal records
+        not yet read by :meth:`discharged` are renumbered. The trajectory is the same physics; the
+        bits differ from an unsorted run, as each particle's forces are summed in another order.
+
+        Returns
+        -------
+        perm : int array (capacity,)
+            New slot ``k`` holds the particle that was in slot ``perm[k]``: apply it to any host
+            array indexed by slot (``a = a[perm]``).
+        """
+        self._setup()  # a current build: its cell grid orders the sort
+        g, st = self.grid, self.particles
+        cap, high = self.capacity, st.high
+        act = st.active.to_numpy().astype(bool)
+        pos = st.pos.to_numpy().astype(np.float64)
+        lo, cs = g.lo[None].to_numpy().astype(np.float64), float(g.cell_size[None])
+        dims = g.dims[None].to_numpy().astype(np.int64)
+        c = np.clip(np.floor((pos - lo) / cs), 0, dims - 1).astype(np.int64)
+        cid = np.where(act, c[:, 0] + dims[0] * (c[:, 1] + dims[1] * c[:, 2]), np.iinfo(np.int64).max)
+        perm = np.lexsort((np.arange(cap), cid))
+        inv = np.empty(cap, np.int64)
+        inv[perm] = np.arange(cap)
+        n_act = int(act.sum())
+        # contact histories by pair, renumbered; entries of removed particles are dropped
+        r = g.rows_numpy(high)
+        owner = np.repeat(np.arange(high), np.diff(r["start"]))
+        key = r["key"].astype(np.int64)
+        ft, mr = r["ft"].copy(), r["mr"].copy()
+        partner = key >= 0
+        keep = act[owner] & (~partner | act[np.where(partner, key, 0)])
+        owner, key, ft, mr, partner = owner[keep], key[keep], ft[keep], mr[keep], partner[keep]
+        new_owner = inv[owner]
+        new_key = np.where(partner, inv[np.where(partner, key, 0)], key)
+        flip = partner & (new_key < new_owner)
+        new_owner[flip], new_key[flip] = new_key[flip], new_owner[flip]
+        ft[flip] *= -1
+        mr[flip] *= -1
+        order = np.lexsort((new_key, new_owner))  # rows: walls (negative keys) first, partners by id
+        start = np.zeros(n_act + 1, np.int64)
+        np.cumsum(np.bincount(new_owner, minlength=n_act)[:n_act], out=start[1:])
+        for k in self._PARTICLE_FIELDS:
+            f = getattr(st, k)
+            f.from_numpy(f.to_numpy()[perm])
+        st.high = n_act
+        g.load_rows(start.astype(np.int32), new_key[order].astype(np.int32), ft[order], mr[order])
+        self._need_build = True  # the pool's rows are the renumbered ones; the next build carries them
+        self._split_key = None
+        for rec in self._discharged:
+            rec["id"] = inv[rec["id"]]
+        m = int(self.rm_count[None])
+        if m:
+            ids = self.rm_id.to_numpy()
+            ids[:m] = inv[ids[:m]]
+            self.rm_id.from_numpy(ids)
+        return perm
+
     # ------------------------------------------------------------------ checkpoints
     _PARTICLE_FIELDS = ("pos", "vel", "omega", "force", "torque", "pos_build", "radius", "mass", "inertia",
                         "material", "active", "tag", "fresh")

@@ -45,6 +45,27 @@ def test_recycling_keeps_the_bed_full_and_counts_residence(tmp_path):
     assert len(rows) > 10
 
 
+def test_sort_keeps_run_arrays_with_their_particles(tmp_path):
+    # the run's arrays indexed by slot (insertion time, generation, recycled, the last sample) must
+    # be permuted with the particles
+    r = ExchangerRun(mini(settle_s=0.1, discharge_s=0.15, sort_interval_s=0.05), tmp_path / "s")
+    r.execute()
+    assert r.sorts >= 5 and r.t_sorted > 0.2  # every 0.05 s of the fill and the discharge
+    st = r.st
+    st.t_insert = np.arange(r.capacity, dtype=float)  # a distinct value per slot: it reads back the permutation
+    before = r.sim.state()
+    r._prev = (r.sim.time, before["position"].copy(), st.generation.copy(), before["active"].copy())
+    gen, rec = st.generation.copy(), st.recycled.copy()
+    r._sort()
+    perm = st.t_insert.astype(int)
+    assert sorted(perm) == list(range(r.capacity)) and not np.array_equal(perm, np.arange(r.capacity))
+    after = r.sim.state()
+    np.testing.assert_array_equal(after["position"], before["position"][perm])
+    np.testing.assert_array_equal(st.generation, gen[perm])
+    np.testing.assert_array_equal(st.recycled, rec[perm])
+    np.testing.assert_array_equal(r._prev[1], before["position"][perm])
+
+
 def test_interrupt_keeps_outputs(tmp_path, monkeypatch):
     calls = {"n": 0}
     original = ExchangerRun._sample

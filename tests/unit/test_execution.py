@@ -11,9 +11,10 @@ import os
 import numpy as np
 import pytest
 
-from taichi_dem import Interaction, Material, Plane, Simulation, Slot
+from taichi_dem import Interaction, Material, Simulation
 from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.runtime import reset
+from tests.conftest import outlet_box
 
 BEAD = Material("bead", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 2e7, 0.3)
@@ -23,15 +24,7 @@ TWO_CORES = (os.cpu_count() or 1) >= 2
 def pour(execution: str, n: int = 500, steps: int = 4000):
     reset()
     rng = np.random.default_rng(11)
-    r = rng.uniform(0.0008, 0.0012, n)
-    side = 10
-    g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(n // side**2 + 1), indexing="ij"),
-                 -1).reshape(-1, 3)[:n]
-    pos = (g + 0.5) * 0.0026 + rng.normal(0.0, 1e-4, (n, 3)) + [0.0, 0.0, 0.002]
-    L = side * 0.0026
-    walls = [Slot((L / 2, L / 2, 0.0), (0, 0, 1), (1, 0, 0), 0.005, 0.005, "steel", name="outlet"),
-             Plane((0, 0, 0), (1, 0, 0), "steel"), Plane((L, 0, 0), (-1, 0, 0), "steel"),
-             Plane((0, 0, 0), (0, 1, 0), "steel"), Plane((0, L, 0), (0, -1, 0), "steel")]
+    pos, r, walls = outlet_box(rng, n, 10, 0.005)
     sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
                                      Interaction("bead", "steel", 0.5, 0.4, 0.05)],
                      walls=walls, capacity=n, execution=execution, precision="f64")
