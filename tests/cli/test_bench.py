@@ -8,7 +8,7 @@ from taichi_dem.cli import app
 
 KEYS = {"case", "particles", "steps", "particle_steps_per_s", "ms_per_step", "bytes_per_particle", "arch",
         "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps",
-        "bytes_per_slot", "memory_bytes"}
+        "bytes_per_slot", "memory_bytes", "rebuilds", "sorts"}
 PHASES = {"step_ms", "forces_ms", "walls_ms", "contacts_ms", "integrate_ms", "build_ms", "sensors_ms_per_step"}
 
 
