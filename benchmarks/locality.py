@@ -6,8 +6,9 @@ The active particles of an exchanger checkpoint (positions, radii, velocities; i
 capacity) are added to a fresh run of the same preset in the slot order of the checkpoint (``as-is``),
 in a random order (``random``), or in the order of their 5 mm cell (``cell``); 30 steps with the outlet
 open build the contact histories. Then the two force passes (own pairs with the walls; mirror sums)
-and a neighbour build are timed, best of 5 × 4 calls, before and after one ``Simulation.sort_by_cell``
-(which is also timed). Each order runs in its own process, so each gets a fresh Taichi runtime.
+and a neighbour build are timed, best of 5 × 4 calls (the forces they overwrite are put back), before
+and after a ``Simulation.sort_by_cell`` (also timed, with the neighbour build it ends with). Each order
+runs in its own process, so each gets a fresh Taichi runtime.
 """
 
 import argparse
@@ -52,8 +53,13 @@ def _passes(sim) -> dict:
             if st.active[i] == 1:
                 sim._forces_mirror(i, L)
 
-    return {"own_ms": _best(lambda: own(n)), "mirror_ms": _best(lambda: mirror(n)),
-            "build_ms": _best(lambda: sim.grid.build(sim._r_max), reps=5)}
+    # the mirror pass adds into force/torque at every call: keep the state's own for the steps after
+    kept = st.force.to_numpy(), st.torque.to_numpy()
+    out = {"own_ms": _best(lambda: own(n)), "mirror_ms": _best(lambda: mirror(n)),
+           "build_ms": _best(lambda: sim.grid.build(sim._r_max), reps=5)}
+    st.force.from_numpy(kept[0])
+    st.torque.from_numpy(kept[1])
+    return out
 
 
 def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
@@ -82,7 +88,7 @@ def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
     sim.run(steps=30)
     out = {"order": order, "particles": int(a.sum()), "threads": threads, "before_sort": _passes(sim)}
     sorts = []
-    for _ in range(2):  # the first sort compiles its copies
+    for _ in range(2):  # the first sort compiles its copies; each includes the neighbour build after it
         t0 = time.perf_counter()
         sim.sort_by_cell()
         sorts.append(time.perf_counter() - t0)

@@ -6,8 +6,9 @@ Cases
 ``20k``      the same rig as a 17.6 mm slice (preset ``bench20k``, ~20,000 particles)
 ``scaling``  a settled simple-cubic bed in a box, N = 10k … 200k (cost per particle vs N)
 
-Only simulation steps are timed (``Simulation.run``); filling, recycling insertions and the
-set-up before the timed window are not. Per-phase times come from separate timed passes of each
+Only the engine's work is timed: simulation steps (``Simulation.run``) and the sorts by cell
+(``Simulation.sort_by_cell``, every ``run.sort_interval_s`` as in a run); filling, recycling
+insertions and the set-up before the timed window are not. Per-phase times come from separate timed passes of each
 phase's kernel over the same state after the timed window: walls, contacts (forces minus walls)
 and integration (whole step minus forces) as one multi-threaded launch per phase (the "parallel"
 scheme, launch cost included, on the whole thread pool whatever the run's mode); the neighbour
@@ -112,11 +113,11 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
         counts.append(n_before)
         r._collect_discharge()
         chunk_mass.append((r.st.discharged_mass - m_before, k * sim.dt))
-        r._recycle()
         if cfg.run.sort_interval_s > 0 and sim.time - r.t_sorted >= cfg.run.sort_interval_s - 0.5 * sim.dt:
             t1 = time.perf_counter()
-            r._sort()
+            r._sort()  # before recycling, as a run does
             timed += time.perf_counter() - t1
+        r._recycle()
     t_window = sim.time - t_sim0
     q = 1e3 * (r.st.discharged_mass - m0) / t_window
     rates = np.array([1e3 * m / t for m, t in chunk_mass])

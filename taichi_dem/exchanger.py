@@ -346,10 +346,12 @@ class ExchangerRun:
         sim, o = self.sim, self.cfg.output
         t, dt = sim.time, sim.dt
         self._collect_discharge()
-        if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
-            self._recycle()
+        # sort before recycling: the re-inserted particles take the free slots after the sorted ones
+        # (they enter at the top, the end of the cell order), and one neighbour build serves both
         if self._due(t, self.cfg.run.sort_interval_s, dt):
             self._sort()
+        if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
+            self._recycle()
         t0 = _time.perf_counter()
         if self._due(t, o.sensor_interval_s, dt):
             self._sample()

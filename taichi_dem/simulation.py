@@ -811,8 +811,9 @@ class Simulation:
         A flowing bed scatters neighbours in memory: slots freed at the outlet are refilled at the
         top, so the partners of a particle end up anywhere in the arrays (LAMMPS sorts its atoms by
         bin for the same reason, ``atom_modify sort``). After the sort the active particles hold
-        slots ``0 .. n−1`` in the order of their cell of the last neighbour build (x fastest, as the
-        sweep visits the cells; ties by old slot), and the free slots follow.
+        slots ``0 .. n−1`` in the order of their cell in the grid of the last neighbour build (x
+        fastest, as the sweep visits the cells; ties by old slot), and the free slots follow. The
+        neighbour build that follows is done at once.
 
         Every particle array moves with its particle (forces too: the step goes on from them);
         contact histories move with their pairs, a pair whose owner (lower slot) changes is held by
@@ -861,8 +862,9 @@ class Simulation:
             f.from_numpy(f.to_numpy()[perm])
         st.high = n_act
         g.load_rows(start.astype(np.int32), new_key[order].astype(np.int32), ft[order], mr[order])
-        self._need_build = True  # the pool's rows are the renumbered ones; the next build carries them
         self._split_key = None
+        # build now, not at the next run: a sort from a run() callback must leave consistent rows
+        self._build()
         for rec in self._discharged:
             rec["id"] = inv[rec["id"]]
         m = int(self.rm_count[None])

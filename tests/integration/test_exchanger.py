@@ -11,6 +11,8 @@ from taichi_dem.exchanger import ExchangerRun, run_exchanger
 #: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
 #: standard errors of the two short runs) when the stiffness is quadrupled.
 STIFFNESS_MARGIN = 0.10
+#: the same margin for f32 (default) against f64
+PRECISION_MARGIN = 0.10
 
 
 def mini(**run):
@@ -19,18 +21,37 @@ def mini(**run):
     return load_config(overrides={"run": base, "output": {"frame_interval_s": 0.0}})
 
 
-def test_mass_flow_does_not_depend_on_reduced_stiffness(tmp_path):
-    q = {}
-    # 14 mm slot (3.5 d) instead of the preset's 12 mm (3 d): a 3 d slot can jam on a chance arch (seen once
-    # at 4e-4 after a change of summation order: 15 particles out, then none), which is no stiffness effect
-    for scale in (1e-4, 4e-4):
-        cfg = mini(outlet_width_mm=14.0, discharge_s=0.5).replace(model={"stiffness_scale": scale})
-        s = run_exchanger(cfg, tmp_path / f"k{scale:g}")
-        assert s["status"] == "ok" and s["steady"]["detected"]
-        q[scale] = s["steady"]["mass_flow_gps"]
-    a, b = q[1e-4], q[4e-4]
+def _steady_flow(cfg, out):
+    s = run_exchanger(cfg, out)
+    assert s["status"] == "ok" and s["steady"]["detected"]
+    return s["steady"]["mass_flow_gps"]
+
+
+# 14 mm slot (3.5 d) instead of the preset's 12 mm (3 d): a 3 d slot can jam on a chance arch (seen once
+# at 4e-4 after a change of summation order: 15 particles out, then none), which is no stiffness effect
+FLOW_CASE = {"outlet_width_mm": 14.0, "discharge_s": 0.5}
+
+
+@pytest.fixture(scope="module")
+def reference_flow(tmp_path_factory):
+    """The default model (f32, stiffness 1e-4) on the flow case, shared by the comparisons below."""
+    return _steady_flow(mini(**FLOW_CASE), tmp_path_factory.mktemp("reference"))
+
+
+def _same_flow(a, b, margin):
     noise = 3 * np.hypot(a["stderr"], b["stderr"])
-    assert abs(a["mean"] - b["mean"]) <= STIFFNESS_MARGIN * a["mean"] + noise, q
+    return abs(a["mean"] - b["mean"]) <= margin * a["mean"] + noise
+
+
+def test_mass_flow_does_not_depend_on_reduced_stiffness(tmp_path, reference_flow):
+    b = _steady_flow(mini(**FLOW_CASE).replace(model={"stiffness_scale": 4e-4}), tmp_path / "k4e-4")
+    assert _same_flow(reference_flow, b, STIFFNESS_MARGIN), (reference_flow, b)
+
+
+def test_f32_default_gives_the_f64_mass_flow(tmp_path, reference_flow):
+    # f32 is the default for speed; the same run in f64 must give the same steady flow within the margin
+    b = _steady_flow(mini(precision="f64", **FLOW_CASE), tmp_path / "f64")
+    assert _same_flow(reference_flow, b, PRECISION_MARGIN), (reference_flow, b)
 
 
 def test_recycling_keeps_the_bed_full_and_counts_residence(tmp_path):
@@ -54,7 +75,8 @@ def test_sort_keeps_run_arrays_with_their_particles(tmp_path):
     st = r.st
     st.t_insert = np.arange(r.capacity, dtype=float)  # a distinct value per slot: it reads back the permutation
     before = r.sim.state()
-    r._prev = (r.sim.time, before["position"].copy(), st.generation.copy(), before["active"].copy())
+    slots = np.arange(r.capacity)
+    r._prev = (r.sim.time, before["position"].copy(), slots.copy(), slots % 3 == 0)
     gen, rec = st.generation.copy(), st.recycled.copy()
     r._sort()
     perm = st.t_insert.astype(int)
@@ -64,6 +86,8 @@ def test_sort_keeps_run_arrays_with_their_particles(tmp_path):
     np.testing.assert_array_equal(st.generation, gen[perm])
     np.testing.assert_array_equal(st.recycled, rec[perm])
     np.testing.assert_array_equal(r._prev[1], before["position"][perm])
+    np.testing.assert_array_equal(r._prev[2], perm)
+    np.testing.assert_array_equal(r._prev[3], perm % 3 == 0)
 
 
 def test_interrupt_keeps_outputs(tmp_path, monkeypatch):

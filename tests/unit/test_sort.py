@@ -61,7 +61,8 @@ def test_sort_renumbers_state_histories_and_records():
     s0, h0 = sim.state(), histories(sim)
     n_out = int((~s0["active"]).sum())
     assert n_out > 0 and len(h0) > 100  # particles left, contacts with springs exist
-    rm_before = sim.rm_count[None]
+    g = sim.grid  # the grid of the last build orders the sort (the sort then builds anew)
+    lo, cs, d = g.lo[None].to_numpy(), g.cell_size[None], g.dims[None].to_numpy()
     perm = sim.sort_by_cell()
     s1 = sim.state()
     assert sorted(perm) == list(range(sim.capacity))
@@ -69,20 +70,15 @@ def test_sort_renumbers_state_histories_and_records():
         np.testing.assert_array_equal(s1[k], s0[k][perm], err_msg=k)
     n_act = int(s1["active"].sum())
     assert s1["active"][:n_act].all() and sim.particles.high == n_act
-    # active particles in nondecreasing cell order of the build's grid
-    g = sim.grid
-    c = np.clip(np.floor((s1["position"][:n_act] - g.lo[None].to_numpy()) / g.cell_size[None]), 0,
-                g.dims[None].to_numpy() - 1).astype(int)
-    d = g.dims[None].to_numpy()
+    # active particles in nondecreasing cell order of that grid
+    c = np.clip(np.floor((s1["position"][:n_act] - lo) / cs), 0, d - 1).astype(int)
     cid = c[:, 0] + d[0] * (c[:, 1] + d[1] * c[:, 2])
     assert np.all(np.diff(cid) >= 0)
-    sim._setup()  # the build after the sort carries the renumbered histories
-    h1 = histories(sim)
+    h1 = histories(sim)  # after the build the sort ends with, which carried the renumbered histories
     assert h1.keys() == h0.keys()
     for k in h0:
         np.testing.assert_array_equal(h1[k][0], h0[k][0])
         np.testing.assert_array_equal(h1[k][1], h0[k][1])
-    assert sim.rm_count[None] == rm_before
     # stepping on: the sorted copy and the unsorted twin agree to rounding, by tag
     sim.run(steps=500)
     ref.run(steps=500)
@@ -94,6 +90,19 @@ def test_sort_renumbers_state_histories_and_records():
     ib = np.argsort(np.where(b["active"], b["tag"], 1 << 30))
     n = int(a["active"].sum())
     assert n == int(b["active"].sum())
+    np.testing.assert_allclose(a["position"][ia[:n]], b["position"][ib[:n]], rtol=0, atol=1e-12)
+    # sorts from inside run() (a callback every 100 steps): the removal records of the run are renumbered
+    # in the device buffer, and the rows are rebuilt before the next step
+    sim.run(steps=600, callback=lambda s: s.sort_by_cell(), callback_interval=100)
+    ref.run(steps=600)
+    a, b = sim.state(), ref.state()
+    out_a, out_b = sim.discharged(), ref.discharged()
+    assert len(out_a) > 0
+    np.testing.assert_array_equal(np.sort(out_a["tag"]), np.sort(out_b["tag"]))
+    assert np.all(a["tag"][out_a["id"]] == out_a["tag"])
+    ia = np.argsort(np.where(a["active"], a["tag"], 1 << 30))
+    ib = np.argsort(np.where(b["active"], b["tag"], 1 << 30))
+    n = int(a["active"].sum())
     np.testing.assert_allclose(a["position"][ia[:n]], b["position"][ib[:n]], rtol=0, atol=1e-12)
     reset()
 
