@@ -1,14 +1,16 @@
-"""What the particle order costs: one state, timed in three orders.
+"""What the particle order costs: one state, timed in its own order and sorted by cell, interleaved.
 
     python benchmarks/locality.py runs/seed_full/checkpoint.npz --threads 1 --json out.json
 
 The active particles of an exchanger checkpoint (positions, radii, velocities; its geometry preset and
-capacity) are added to a fresh run of the same preset in the slot order of the checkpoint (``as-is``),
-in a random order (``random``), or in the order of their 5 mm cell (``cell``); 30 steps with the outlet
-open build the contact histories. Then the two force passes (own pairs with the walls; mirror sums)
-and a neighbour build are timed, best of 5 × 4 calls (the forces they overwrite are put back), before
-and after a ``Simulation.sort_by_cell`` (also timed, with the neighbour build it ends with). Each order
-runs in its own process, so each gets a fresh Taichi runtime.
+capacity) are added to two fresh runs of the same preset in one slot order: the checkpoint's
+(``as-is``), a random one (``random``) or that of their 5 mm cell (``cell``). 30 steps with the outlet
+open build the contact histories; then the second run is renumbered by ``Simulation.sort_by_cell``
+(timed, with the neighbour build it ends with). The two force passes (own pairs with the walls; mirror
+sums) and a neighbour build of both runs are then timed in turns, 8 rounds of 4 calls each, so that the
+machine's drifts in speed hit both alike (these VMs vary by ±30 % within a minute); the minimum and the
+median of the rounds are reported. The forces the passes overwrite are put back. Each order runs in its
+own process, with a fresh Taichi runtime.
 """
 
 import argparse
@@ -21,20 +23,22 @@ from pathlib import Path
 
 import numpy as np
 
+ROUNDS = 8
 
-def _best(fn, reps=20):
+
+def _timer(fn, calls=4):
     import taichi as ti
 
-    fn()
-    ti.sync()
-    best = float("inf")
-    for _ in range(5):
+    def once():
+        ti.sync()
         t0 = time.perf_counter()
-        for _ in range(reps // 5):
+        for _ in range(calls):
             fn()
         ti.sync()
-        best = min(best, (time.perf_counter() - t0) / (reps // 5))
-    return 1e3 * best
+        return 1e3 * (time.perf_counter() - t0) / calls
+
+    fn()
+    return once
 
 
 def _passes(sim) -> dict:
@@ -53,21 +57,14 @@ def _passes(sim) -> dict:
             if st.active[i] == 1:
                 sim._forces_mirror(i, L)
 
-    # the mirror pass adds into force/torque at every call: keep the state's own for the steps after
-    kept = st.force.to_numpy(), st.torque.to_numpy()
-    out = {"own_ms": _best(lambda: own(n)), "mirror_ms": _best(lambda: mirror(n)),
-           "build_ms": _best(lambda: sim.grid.build(sim._r_max), reps=5)}
-    st.force.from_numpy(kept[0])
-    st.torque.from_numpy(kept[1])
-    return out
+    return {"own_ms": _timer(lambda: own(n)), "mirror_ms": _timer(lambda: mirror(n)),
+            "build_ms": _timer(lambda: sim.grid.build(sim._r_max), calls=1)}
 
 
-def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
-    from taichi_dem import runtime
+def _run(checkpoint, preset, order):
     from taichi_dem.config import load_config
     from taichi_dem.exchanger import ExchangerRun
 
-    runtime.ensure("cpu", "f32", threads)
     d = np.load(checkpoint)
     cap = d["p_pos"].shape[0]
     a = d["p_active"].astype(bool)
@@ -81,20 +78,38 @@ def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
         k = np.arange(len(pos))
     cfg = load_config(overrides={"run": {"geometry": preset, "execution": "parallel", "max_particles": cap},
                                  "output": {"frame_interval_s": 0.0}})
-    r = ExchangerRun(cfg, tempfile.mkdtemp(prefix="tdem-locality-"))
-    sim = r.sim
+    sim = ExchangerRun(cfg, tempfile.mkdtemp(prefix="tdem-locality-")).sim
     sim.add_particles(pos[k], rad[k], "particle", velocity=vel[k])
     sim.set_gate("outlet", True)
     sim.run(steps=30)
-    out = {"order": order, "particles": int(a.sum()), "threads": threads, "before_sort": _passes(sim)}
+    return sim, int(a.sum())
+
+
+def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
+    from taichi_dem import runtime
+
+    runtime.ensure("cpu", "f32", threads)
+    plain, n = _run(checkpoint, preset, order)
+    sorted_, _ = _run(checkpoint, preset, order)
     sorts = []
-    for _ in range(2):  # the first sort compiles its copies; each includes the neighbour build after it
+    for _ in range(2):  # the first sort compiles its copies
         t0 = time.perf_counter()
-        sim.sort_by_cell()
+        sorted_.sort_by_cell()
         sorts.append(time.perf_counter() - t0)
-    sim.run(steps=30)
-    out["after_sort"] = _passes(sim)
-    out["sort_s"] = sorts
+    timers = {"unsorted": _passes(plain), "sorted": _passes(sorted_)}
+    kept = {k: (s.particles.force.to_numpy(), s.particles.torque.to_numpy())
+            for k, s in (("unsorted", plain), ("sorted", sorted_))}
+    rounds = {k: {p: [] for p in t} for k, t in timers.items()}
+    for _ in range(ROUNDS):
+        for p in ("own_ms", "mirror_ms", "build_ms"):
+            for k in ("unsorted", "sorted"):
+                rounds[k][p].append(timers[k][p]())
+    for k, s in (("unsorted", plain), ("sorted", sorted_)):
+        s.particles.force.from_numpy(kept[k][0])
+        s.particles.torque.from_numpy(kept[k][1])
+    out = {"order": order, "particles": n, "threads": threads, "rounds": ROUNDS, "sort_s": sorts}
+    for k, r in rounds.items():
+        out[k] = {p: {"min": float(np.min(v)), "median": float(np.median(v))} for p, v in r.items()}
     return out
 
 
@@ -116,10 +131,10 @@ def main() -> None:
                             str(a.threads), "--one", order], capture_output=True, text=True, check=True)
         res = json.loads(r.stdout.strip().splitlines()[-1])
         results.append(res)
-        b, s = res["before_sort"], res["after_sort"]
-        print(f"{order:>7}: own {b['own_ms']:.2f} -> {s['own_ms']:.2f} ms, mirror {b['mirror_ms']:.2f} -> "
-              f"{s['mirror_ms']:.2f} ms, build {b['build_ms']:.1f} -> {s['build_ms']:.1f} ms; "
-              f"sort {res['sort_s'][1]:.3f} s (first {res['sort_s'][0]:.2f} s)", flush=True)
+        u, t = res["unsorted"], res["sorted"]
+        print(f"{order:>7} (min / median of {res['rounds']}): " + "; ".join(
+            f"{p[:-3]} {u[p]['min']:.2f} / {u[p]['median']:.2f} -> {t[p]['min']:.2f} / {t[p]['median']:.2f} ms"
+            for p in ("own_ms", "mirror_ms", "build_ms")) + f"; sort {res['sort_s'][1]:.3f} s", flush=True)
     if a.json:
         a.json.write_text(json.dumps({"checkpoint": str(a.checkpoint), "results": results}, indent=1))
 
