@@ -8,8 +8,8 @@ Cases
 
 Only the engine's work is timed: simulation steps (``Simulation.run``) and the sorts by cell
 (``Simulation.sort_by_cell``, every ``run.sort_interval_s`` as in a run); filling, recycling
-insertions and the set-up before the timed window are not. Per-phase times come from separate timed passes of each
-phase's kernel over the same state after the timed window: walls, contacts (forces minus walls)
+insertions and the set-up before the timed window are not. Per-phase times come from separate
+timed passes of each phase's kernel over the same state after the timed window: walls, contacts (forces minus walls)
 and integration (whole step minus forces) as one multi-threaded launch per phase (the "parallel"
 scheme, launch cost included, on the whole thread pool whatever the run's mode); the neighbour
 build (amortised per step) as the run builds (serialised in serial runs); sensors (one sample,

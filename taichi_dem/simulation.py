@@ -862,7 +862,6 @@ class Simulation:
             f.from_numpy(f.to_numpy()[perm])
         st.high = n_act
         g.load_rows(start.astype(np.int32), new_key[order].astype(np.int32), ft[order], mr[order])
-        self._split_key = None
         # build now, not at the next run: a sort from a run() callback must leave consistent rows
         self._build()
         for rec in self._discharged:
