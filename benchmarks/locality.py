@@ -6,8 +6,8 @@ The active particles of an exchanger checkpoint (positions, radii, velocities; i
 capacity) are added to two fresh runs of the same preset in one slot order: the checkpoint's
 (``as-is``), a random one (``random``) or that of their 5 mm cell (``cell``). 30 steps with the outlet
 open build the contact histories; then the second run is renumbered by ``Simulation.sort_by_cell``
-(timed, with the neighbour build it ends with). The two force passes (own pairs with the walls; mirror
-sums) and a neighbour build of both runs are then timed in turns, 8 rounds of 4 calls each, so that the
+(timed, with the neighbour build it ends with). The two force passes (own pairs with the walls; partner
+shares gathered) and a neighbour build of both runs are then timed in turns, 8 rounds of 4 calls each, so that the
 machine's drifts in speed hit both alike (these VMs vary by ±30 % within a minute); the minimum and the
 median of the rounds are reported. The forces the passes overwrite are put back. Each order runs in its
 own process, with a fresh Taichi runtime.
@@ -44,21 +44,24 @@ def _timer(fn, calls=4):
 def _passes(sim) -> dict:
     import taichi as ti
 
+    from taichi_dem.simulation import THREAD_STRIDE
+
     st, n, L = sim.particles, sim.particles.high, sim.grid.pool
 
     @ti.kernel
     def own(n: ti.i32):
-        for i in range(n):
-            sim._forces_own(i, L, 0.0)
+        for kk in range(sim.chunks * THREAD_STRIDE):  # a chunk per task, as the step runs them
+            if kk % THREAD_STRIDE == 0:
+                sim._forces_chunk(L, kk // THREAD_STRIDE, 0.0)
 
     @ti.kernel
-    def mirror(n: ti.i32):
+    def gather(n: ti.i32):
         for i in range(n):
             if st.active[i] == 1:
-                sim._forces_mirror(i, L)
+                sim._forces_gather(i)
 
-    return {"own_ms": _timer(lambda: own(n)), "mirror_ms": _timer(lambda: mirror(n)),
-            "build_ms": _timer(lambda: sim.grid.build(sim._r_max), calls=1)}
+    return {"own_ms": _timer(lambda: own(n)), "gather_ms": _timer(lambda: gather(n)),
+            "build_ms": _timer(sim._build, calls=1)}
 
 
 def _run(checkpoint, preset, order):
@@ -101,10 +104,11 @@ def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
             for k, s in (("unsorted", plain), ("sorted", sorted_))}
     rounds = {k: {p: [] for p in t} for k, t in timers.items()}
     for _ in range(ROUNDS):
-        for p in ("own_ms", "mirror_ms", "build_ms"):
+        for p in ("own_ms", "gather_ms", "build_ms"):
             for k in ("unsorted", "sorted"):
                 rounds[k][p].append(timers[k][p]())
     for k, s in (("unsorted", plain), ("sorted", sorted_)):
+        timers[k]["gather_ms"]()  # the own passes leave partner shares in the accumulators: clear them
         s.particles.force.from_numpy(kept[k][0])
         s.particles.torque.from_numpy(kept[k][1])
     out = {"order": order, "particles": n, "threads": threads, "rounds": ROUNDS, "sort_s": sorts}
@@ -134,7 +138,7 @@ def main() -> None:
         u, t = res["unsorted"], res["sorted"]
         print(f"{order:>7} (min / median of {res['rounds']}): " + "; ".join(
             f"{p[:-3]} {u[p]['min']:.2f} / {u[p]['median']:.2f} -> {t[p]['min']:.2f} / {t[p]['median']:.2f} ms"
-            for p in ("own_ms", "mirror_ms", "build_ms")) + f"; sort {res['sort_s'][1]:.3f} s", flush=True)
+            for p in ("own_ms", "gather_ms", "build_ms")) + f"; sort {res['sort_s'][1]:.3f} s", flush=True)
     if a.json:
         a.json.write_text(json.dumps({"checkpoint": str(a.checkpoint), "results": results}, indent=1))
 

@@ -49,12 +49,12 @@ def _phase_times(sim, reps=20) -> dict:
     step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0, 1.0, 1.0), reps)
     forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1, 1.0, 1.0), reps)
     walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
-    build = _timed(lambda: sim.grid.build(sim._r_max), max(3, reps // 4))
+    build = _timed(sim._build, max(3, reps // 4))  # as a run builds (chunks split again included)
+    L = sim.grid.pool  # a build may have grown the pool
     # the multi-step kernel of the run's own mode, 10 steps a launch (no early stop; timing only)
     if sim.execution == "serial":
         multi = _timed(lambda: sim._steps_serial(n, L, dt, sim.time, 10, 1e9, 0), max(2, reps // 4)) / 10
     elif sim.execution == "threads":
-        sim._split_rows(n, L, sim.n_threads)
         multi = _timed(lambda: sim._steps_threads(n, L, dt, sim.time, 10, 1e9, sim.n_threads), max(2, reps // 4)) / 10
     else:
         multi = step

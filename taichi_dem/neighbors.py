@@ -5,26 +5,25 @@ Build (every time a particle has moved more than half the skin since the last bu
 1. bounding box of the active particles; cells of size ≥ 2 r_max + skin (enlarged only if the
    box would need more cells than the budget, which keeps a sparse cloud cheap and stays exact);
 2. counting sort: count per cell, serial prefix sum, scatter of particle ids;
-3. the history of every contact that holds one (nonzero spring) is set aside in a *stash* (the
-   pool's per-entry partner buffers, free between steps);
-4. each particle i gets a row in one pool (CSR: ``start[i] .. start[i+1]``): first the walls
-   within the skin (key ``wid − WALL_KEY``, negative), then every j > i with
-   |x_i − x_j| < r_i + r_j + skin, sorted by j; each entry holds the tangential spring ft and
-   the rolling spring mr *as felt by i* (the partner feels exactly −ft, −mr). One sweep over
-   the cells finds the rows (into a scratch array, each row where an atomic cursor put it), a
-   scan gives the CSR offsets, and a placing pass copies the rows there; history comes back
-   from the stash by key, except for pairs with a particle added since (``fresh``);
-5. a *mirror* row per particle j lists the pool entries where j is the partner, sorted by
-   owner.
+3. one sweep over the cells finds each particle's new row into a scratch array (``Pool.tmp``,
+   each row where an atomic cursor put it): first the walls within the skin (key
+   ``wid − WALL_KEY``, negative), then every j > i with |x_i − x_j| < r_i + r_j + skin, sorted
+   by j;
+4. the histories worth carrying (nonzero springs of live pairs whose partner is still in the new
+   row; none for a particle added since the last build, ``fresh``) are compacted to the front of
+   the pool, in row order (one serial forward pass: every entry moves to a place at or before
+   its own, so it works in place);
+5. a scan of the new row lengths gives the CSR offsets ``start[i] .. start[i+1]``, and one
+   serial backward pass writes the rows there, merging in the compacted histories by key.
+   Every carried history is in its new row and every row is at least as long as its share of
+   the histories, so each write lands at or after the histories still to be read.
 
-The force pass computes each pair once, by its owner i, which also writes the force and torque
-on the partner j into the entry's buffer; j then adds the buffers of its mirror row, in owner
-order. Every particle sums its contacts in a fixed order (m g, walls, partners j > i, then
-partners j < i), so results do not depend on thread scheduling, and no atomics are needed.
+Each entry holds the tangential spring ft and the rolling spring mr *as felt by i* (the partner
+feels exactly −ft, −mr). Histories are never held twice, which keeps the pool at key, ft, mr and
+the sweep's scratch key per entry (no stash, no mirror rows).
 
-Buffers: the pool grows (reallocated) when a build needs more entries; nothing is lost because
-the stash (in the old pool) is filled before the new rows are written. The cell arrays grow when
-the box needs more cells.
+Buffers: the pool grows (reallocated) when a build needs more entries; the histories are then
+compacted from the old pool into the new one. The cell arrays grow when the box needs more cells.
 """
 
 
@@ -38,19 +37,16 @@ WALL_KEY = 64
 
 
 def _grow(needed: int, quantum: int) -> int:
-    """A capacity ≥ 1.25 × needed in multiples of ``quantum`` (few distinct sizes: few recompiles)."""
-    return quantum * int(math.ceil(1.25 * needed / quantum))
+    """A capacity ≥ 1.15 × needed in multiples of ``quantum`` (few distinct sizes: few recompiles).
+
+    15 % covers the slow drift of a bed's entry count in a run (a discharge with recycling stays
+    within a few %); a fill grows the pool a few times on its way up."""
+    return quantum * int(math.ceil(1.15 * needed / quantum))
 
 
 @ti.data_oriented
 class Pool:
-    """CSR rows of owned entries (key, ft, mr), the mirror rows and the per-entry partner buffer.
-
-    ``fa``, ``fb`` (force and torque on the partner, written by the owner's force pass and read
-    back by the partner within the same step) are dead between steps; a build borrows them,
-    with ``mp`` (rebuilt last), as the stash of the histories it carries over: key in ``mp``,
-    ft in ``fa``, mr in ``fb``. The stash never needs more entries than the pool holds.
-    """
+    """CSR rows of owned entries: key, tangential spring ft, rolling spring mr; the sweep's scratch keys."""
 
     def __init__(self, n_particles: int, cap: int, fp):
         self.cap = int(cap)
@@ -58,19 +54,15 @@ class Pool:
         self.fsize = 4 if fp == ti.f32 else 8
         self.n = int(n_particles)
         self.start = ti.field(ti.i32, shape=self.n + 1)
-        self.mstart = ti.field(ti.i32, shape=self.n + 1)
         # one spare entry: a loop condition may read one past a row's end
         self.key = ti.field(ti.i32, shape=self.cap + 1)
         self.ft = vec3.field(shape=self.cap + 1)  # tangential spring force on the owner [N]
         self.mr = vec3.field(shape=self.cap + 1)  # rolling spring torque on the owner [N m]
-        self.mp = ti.field(ti.i32, shape=self.cap + 1)  # mirror: pool entry (build: stash key)
         self.tmp = ti.field(ti.i32, shape=self.cap + 1)  # build: rows as the sweep wrote them
-        self.fa = vec3.field(shape=self.cap + 1)  # force on the partner [N] (build: stash ft)
-        self.fb = vec3.field(shape=self.cap + 1)  # torque on the partner [N m] (build: stash mr)
 
     @property
     def nbytes(self) -> int:
-        return 8 * (self.n + 1) + (self.cap + 1) * (12 + 12 * self.fsize)
+        return 4 * (self.n + 1) + (self.cap + 1) * (8 + 6 * self.fsize)
 
 
 @ti.data_oriented
@@ -95,7 +87,7 @@ class NeighborGrid:
         self.wall_hi = ti.Vector.field(3, fp, shape=max(1, walls.count))
         self._box_margin = None
         cap = state.capacity
-        self.quantum = max(64, cap // 2)
+        self.quantum = max(64, cap // 8)
         # initial pool: max_neighbors / 4 entries per particle (a pair is held once: half the
         # neighbours, and about half of those touch); grows at a build that needs more
         self.pool = Pool(cap, max(64, cap * max(1, int(max_neighbors)) // 4), fp)
@@ -124,7 +116,7 @@ class NeighborGrid:
 
     @property
     def nbytes(self) -> int:
-        """Bytes allocated: pool (stash included), per-particle arrays and cells."""
+        """Bytes allocated: pool (scratch keys included), per-particle arrays and cells."""
         return (self.pool.nbytes + 4 * (5 * self.state.capacity + 1)
                 + 4 * (3 * self.n_cell_cap + 1))
 
@@ -189,47 +181,6 @@ class NeighborGrid:
             if self.state.active[i] == 1:
                 slot = ti.atomic_add(cf[self.cell_of[i]], 1)
                 self.sorted_ids[slot] = i
-
-    @ti.func
-    def _keep(self, L, p):
-        """Entry p holds a history worth carrying (nonzero, partner still alive)."""
-        f = L.ft[p]
-        m = L.mr[p]
-        nz = 0
-        for d in ti.static(range(3)):
-            if f[d] != 0.0 or m[d] != 0.0:
-                nz = 1
-        k = L.key[p]
-        if k >= 0:
-            if self.state.active[k] == 0:
-                nz = 0
-        return nz
-
-    @ti.kernel
-    def _stash_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            c = 0
-            if self.state.active[i] == 1 and self.state.fresh[i] == 0:
-                for p in range(L.start[i], L.start[i + 1]):
-                    c += self._keep(L, p)
-            self.cnt[i] = c
-
-    @ti.kernel
-    def _stash_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        # into L's own partner buffers (mp, fa, fb): other fields than the ones read
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            if self.cnt[i] > 0:
-                s = self.sstart[i]
-                for p in range(L.start[i], L.start[i + 1]):
-                    if self._keep(L, p) == 1:
-                        L.mp[s] = L.key[p]
-                        L.fa[s] = L.ft[p]
-                        L.fb[s] = L.mr[p]
-                        s += 1
 
     @ti.func
     def _wall_near(self, k, p, r):
@@ -312,69 +263,68 @@ class NeighborGrid:
             self.cnt[i] = c
 
     @ti.kernel
-    def _place(self, n: ti.i32, L: ti.template(), S: ti.template(), ser: ti.template()):
-        # S: the pool whose partner buffers hold the stash (L itself, or the old pool if L grew)
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
+    def _compact(self, n: ti.i32, S: ti.template(), D: ti.template()) -> ti.i32:
+        """The histories to carry, from S's rows to the front of D in row order (``sstart`` their
+        row offsets); returns their count. Kept: a nonzero spring, owner and partner alive and not
+        added since the last build, and the partner in the owner's new row (the sweep's, in
+        ``D.tmp``). Serial and forward, so that D may be S: entry p moves to a place <= p."""
+        h = 0
+        ti.loop_config(serialize=True)
         for i in range(n):
-            if self.state.active[i] == 1:
-                # rows into particle order; history carried by key (old and new rows both sorted:
-                # one merge pass)
-                at = self.tpos[i] - L.start[i]
-                q = self.sstart[i]
-                q1 = self.sstart[i + 1]
-                for p in range(L.start[i], L.start[i + 1]):
-                    k = L.tmp[at + p]
-                    L.key[p] = k
-                    L.ft[p] = ti.Vector([0.0, 0.0, 0.0])
-                    L.mr[p] = ti.Vector([0.0, 0.0, 0.0])
-                    while q < q1 and S.mp[q] < k:
-                        q += 1
-                    if q < q1 and S.mp[q] == k:
-                        if k < 0 or self.state.fresh[k] == 0:
-                            L.ft[p] = S.fa[q]
-                            L.mr[p] = S.fb[q]
+            self.sstart[i] = h
+            if self.state.active[i] == 1 and self.state.fresh[i] == 0:
+                a = self.tpos[i]
+                a1 = a + self.cnt[i]
+                for p in range(S.start[i], S.start[i + 1]):
+                    k = S.key[p]
+                    f = S.ft[p]
+                    m = S.mr[p]
+                    nz = 0
+                    for d in ti.static(range(3)):
+                        if f[d] != 0.0 or m[d] != 0.0:
+                            nz = 1
+                    if k >= 0:
+                        if self.state.active[k] == 0 or self.state.fresh[k] == 1:
+                            nz = 0
+                    # both rows are sorted by key: one merge walk (tmp has a spare entry past any row)
+                    while a < a1 and D.tmp[a] < k:
+                        a += 1
+                    if nz == 1 and a < a1 and D.tmp[a] == k:
+                        D.key[h] = k
+                        D.ft[h] = f
+                        D.mr[h] = m
+                        h += 1
+        self.sstart[n] = h
+        return h
 
     @ti.kernel
-    def _mirror_count(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            self.cnt[i] = 0
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            for p in range(L.start[i], L.start[i + 1]):
-                k = L.key[p]
-                if k >= 0:
-                    ti.atomic_add(self.cnt[k], 1)
-
-    @ti.kernel
-    def _mirror_fill(self, n: ti.i32, L: ti.template(), ser: ti.template()):
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            self.cnt[i] = L.mstart[i]
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for i in range(n):
-            for p in range(L.start[i], L.start[i + 1]):
-                k = L.key[p]
-                if k >= 0:
-                    s = ti.atomic_add(self.cnt[k], 1)
-                    L.mp[s] = p
-        if ti.static(ser):
-            ti.loop_config(serialize=True)
-        for j in range(n):
-            # the fill order above depends on scheduling: sort by entry (= by owner)
-            a0 = L.mstart[j]
-            for a in range(a0 + 1, L.mstart[j + 1]):
-                kp = L.mp[a]
-                b = a - 1
-                while b >= a0 and L.mp[b] > kp:
-                    L.mp[b + 1] = L.mp[b]
-                    b -= 1
-                L.mp[b + 1] = kp
+    def _expand(self, n: ti.i32, D: ti.template()):
+        """Write the new rows (keys from ``D.tmp``) at their CSR offsets, with the compacted
+        histories merged in by key. Serial, last row first and each row from its end: the write
+        to entry p comes after every read of a history at p or beyond (a row's histories are a
+        subset of its keys, and ``start[i] >= sstart[i]``)."""
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        ti.loop_config(serialize=True)
+        for r in range(n):
+            i = n - 1 - r
+            q0 = self.sstart[i]
+            q = self.sstart[i + 1] - 1
+            s0 = D.start[i]
+            at = self.tpos[i] - s0  # scratch index of entry p: at + p
+            p = D.start[i + 1] - 1
+            while p >= s0:
+                k = D.tmp[at + p]
+                f = zero
+                m = zero
+                if q >= q0:
+                    if D.key[q] == k:
+                        f = D.ft[q]
+                        m = D.mr[q]
+                        q -= 1
+                D.key[p] = k
+                D.ft[p] = f
+                D.mr[p] = m
+                p -= 1
 
     @ti.kernel
     def _commit(self, n: ti.i32, ser: ti.template()):
@@ -419,11 +369,7 @@ class NeighborGrid:
         self._count(n, ncell, self.cell_count, self.serial)
         self._prefix(ncell, self.cell_count, self.cell_start, self.cell_fill)
         self._scatter(n, self.cell_fill, self.serial)
-        # set the histories aside (at most one per old entry: they fit), then rewrite the pool
         old = self.pool
-        self._stash_count(n, old, self.serial)
-        self._scan(n, self.cnt, self.sstart)
-        self._stash_fill(n, old, self.serial)
         while True:
             self._sweep(n, self.cell_start, self.pool, self.k_row, self.serial)
             need, total = int(self.needed[None]), int(self.cursor[None])
@@ -431,14 +377,12 @@ class NeighborGrid:
                 break
             if need > self.k_row:  # a longer row than the local array holds: recompile, larger
                 self.k_row = 16 * int(math.ceil(1.25 * need / 16))
-            if total > self.pool.cap:  # the stash stays in the old pool
+            if total > self.pool.cap:  # the histories are compacted from the old pool into the new
                 self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
                 self.grows += 1
+        self._compact(n, old, self.pool)
         self._scan(n, self.cnt, self.pool.start)
-        self._place(n, self.pool, old, self.serial)
-        self._mirror_count(n, self.pool, self.serial)
-        self._scan(n, self.cnt, self.pool.mstart)
-        self._mirror_fill(n, self.pool, self.serial)
+        self._expand(n, self.pool)
         self._commit(n, self.serial)
         self.builds += 1
 

@@ -5,7 +5,8 @@ One step (velocity Verlet, kick–drift–kick, for translation and rotation of 
     v += ½ Δt F/m,  ω += ½ Δt T/I,  x += Δt v        (kick–drift)
     rebuild neighbour lists if any particle moved more than skin/2
     F = m g + Σ walls + Σ neighbours,  T likewise     (each pair computed once, by its owner;
-                                                       summed per particle, no atomics)
+                                                       the partner's share into the owner
+                                                       chunk's accumulator, no atomics on the CPU)
     v += ½ Δt F/m,  ω += ½ Δt T/I                    (kick), then outlet discharge
 
 Second order for the conservative part; damping forces use the half-step velocity, as in
@@ -97,11 +98,17 @@ class Simulation:
         serial on the CPU up to 12,000 particles of capacity or with one thread, else parallel.
         "threads" is opt-in: on this 2-core VM it was the fastest in some runs (bench20k 6.06 vs
         5.27 M particle-steps/s) and the slowest in others, as a spinning worker stalls whenever
-        the other is descheduled. Every mode sums each particle's forces in the same order: the
-        particle states are identical (the clock ``time`` is summed per step in "parallel" and
-        per launch in the others, so discharge times agree to rounding only).
+        the other is descheduled. Every mode sums each particle's forces in the same order (for
+        one chunk count, see ``accumulate``): the particle states are identical (the clock
+        ``time`` is summed per step in "parallel" and per launch in the others, so discharge
+        times agree to rounding only).
     threads : int or None
         CPU threads (None: all cores).
+    accumulate : {"auto", "chunks", "atomic"}
+        How the partner's share of a pair reaches it. "chunks" (the CPU default): one
+        accumulator per chunk of particles, a chunk per thread, no atomics; the bits depend on
+        the chunk count (the threads) only, not on the execution mode. "atomic" (the GPU
+        default): one accumulator, atomic adds, summation order left to the hardware.
     """
 
     def __init__(
@@ -122,6 +129,7 @@ class Simulation:
         check_interval: int = 100,
         execution: str = "auto",
         threads: int | None = None,
+        accumulate: str = "auto",
     ):
         runtime.ensure(arch, precision, threads)
         self.arch, self.precision = arch, precision
@@ -158,6 +166,21 @@ class Simulation:
         self.execution = execution
         self.serial = execution == "serial"
         self.n_threads = n_threads if execution == "threads" else 1
+        # Force accumulation. CPU: the particles are split into ``chunks`` ranges of equal work
+        # (one per pool thread), each swept in slot order by one thread, which adds the partner's
+        # share of each pair into the chunk's own accumulator; a last pass sums a particle's own
+        # rows and the chunks' accumulators in chunk order. The summation order depends on the
+        # chunk count only, so every execution mode gives the same bits for the same count. GPU:
+        # one accumulator with atomic adds (the order is the hardware's).
+        if accumulate not in ("auto", "chunks", "atomic"):
+            raise ConfigError(f"accumulate must be 'auto', 'chunks' or 'atomic', got {accumulate!r}")
+        if accumulate == "auto":
+            accumulate = "chunks" if runtime.actual_arch() in ("x64", "arm64") else "atomic"
+        if accumulate == "atomic" and execution == "threads":
+            raise ConfigError("accumulate='atomic' is for execution='parallel' or 'serial', not 'threads'")
+        self.accumulate = accumulate
+        self.atomic = accumulate == "atomic"
+        self.chunks = 1 if self.atomic else n_threads
         self.domain = None
         if domain is not None:
             lo, hi = (np.asarray(domain[0], float), np.asarray(domain[1], float))
@@ -189,7 +212,11 @@ class Simulation:
         # (counter and abort flag at [16], [17]: a cache line of their own, not shared with hot
         # data like the gravity or wall counts, which the spinning worker would keep stealing)
         self.bar = ti.field(ti.i32, shape=48)
-        self.split = ti.field(ti.i32, shape=self.n_threads + 1)
+        self.split = ti.field(ti.i32, shape=self.chunks + 1)  # chunk k: particles split[k] .. split[k+1]
+        vec3 = ti.types.vector(3, self.fp)
+        # partner shares of force and torque, per chunk; zero between steps (the last pass clears them)
+        self.acc_f = vec3.field(shape=(self.chunks, self.capacity))
+        self.acc_t = vec3.field(shape=(self.chunks, self.capacity))
         self.tdisp = ti.field(self.fp, shape=(self.n_threads, 2))
         self.rm_count = ti.field(ti.i32, shape=())
         self.rm_id = ti.field(ti.i32, shape=self.capacity)
@@ -198,7 +225,8 @@ class Simulation:
         self.rm_time = ti.field(ti.f64, shape=self.capacity)
         self.rm_mass = ti.field(ti.f64, shape=self.capacity)
 
-        self._split_key = None
+        self._split_np = np.zeros(self.chunks + 1, np.int32)  # the chunks as the device holds them
+        self._split_dirty = True
         self._max_neighbors = int(max_neighbors)
         self.grid: NeighborGrid | None = None
         self._need_build = True
@@ -237,12 +265,14 @@ class Simulation:
             self._r_min_by_mat[mid] = min(self._r_min_by_mat.get(mid, np.inf), float(np.min(rad)))
             self._need_build = True
             self._forces_valid = False
+            self._split_dirty = True
         return idx
 
     def remove_particles(self, indices) -> None:
         """Deactivate particles (their slots become free for later additions)."""
         self.particles.remove(indices)
         self._forces_valid = False
+        self._split_dirty = True
 
     # ------------------------------------------------------------------ time step
     def rayleigh_time(self) -> float:
@@ -374,11 +404,10 @@ class Simulation:
         return touching, df, dm, dmj, fh, mh
 
     @ti.func
-    def _forces_own(self, i, L, dt):
-        """Pass 1 for particle i: m g + walls + its own row's partners j > i, each pair computed
-        here once; the partner's share goes to the entry's buffer (fa, fb)."""
+    def _forces_own(self, i, L, k, dt):
+        """Pass 1 for particle i of chunk k: m g + walls + its own row's partners j > i, each pair
+        computed here once; the partner's share goes to chunk k's accumulator (atomically on a GPU)."""
         st = self.particles
-        zero = ti.Vector([0.0, 0.0, 0.0])
         if st.active[i] == 1:
             mi = st.mass[i]
             f = mi * self.gravity[None]
@@ -398,30 +427,40 @@ class Simulation:
                                                              L.ft[p], L.mr[p], dt)
                 L.ft[p] = fh  # zero when the contact is open: history dropped
                 L.mr[p] = mh
-                L.fa[p] = -df2
-                L.fb[p] = dmj
                 if touching == 1:
                     f += df2
                     t += dm2
+                    j = L.key[p]
+                    if ti.static(self.atomic):
+                        ti.atomic_add(self.acc_f[0, j], -df2)
+                        ti.atomic_add(self.acc_t[0, j], dmj)
+                    else:  # only this chunk's thread writes row k
+                        self.acc_f[k, j] += -df2
+                        self.acc_t[k, j] += dmj
             st.force[i] = f
             st.torque[i] = t
-        else:  # a particle removed since the build may still be in its partners' mirror rows
-            for p in range(L.start[i], L.start[i + 1]):
-                L.fa[p] = zero
-                L.fb[p] = zero
 
     @ti.func
-    def _forces_mirror(self, i, L):
-        """Pass 2 for particle i: add the pairs held by partners j < i, in owner order."""
+    def _forces_gather(self, i):
+        """Pass 2 for particle i: add the shares of the pairs held by partners j < i, chunk by
+        chunk, and clear the accumulators for the next step."""
         st = self.particles
         f = st.force[i]
         t = st.torque[i]
-        for q in range(L.mstart[i], L.mstart[i + 1]):
-            e = L.mp[q]
-            f += L.fa[e]
-            t += L.fb[e]
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        for k in ti.static(range(self.chunks)):
+            f += self.acc_f[k, i]
+            t += self.acc_t[k, i]
+            self.acc_f[k, i] = zero
+            self.acc_t[k, i] = zero
         st.force[i] = f
         st.torque[i] = t
+
+    @ti.func
+    def _forces_chunk(self, L, k, dt):
+        """Pass 1 over chunk k, in slot order (the order of the sums in its accumulator)."""
+        for i in range(self.split[k], self.split[k + 1]):
+            self._forces_own(i, L, k, dt)
 
     @ti.func
     def _kick_drift_i(self, i, dt):
@@ -459,7 +498,7 @@ class Simulation:
     def _step_parallel(self, n: ti.i32, L: ti.template(), dt: float, t_now: ti.f64, forces_only: ti.i32,
                        half_skin: float, trigger: float) -> ti.i32:
         # three parallel loops = three launches inside one kernel call (kick–drift; owners'
-        # pairs; mirror sums + kick); forces_only=1 evaluates the forces of the current state
+        # pairs, a chunk per thread; partner shares + kick); forces_only=1 evaluates the forces of the current state
         # with zero history increment (run set-up). Returns bit 1 set if the next drift would take
         # a particle past ``trigger`` (rebuild), bit 2 if one has already moved more than ``half_skin``.
         # No float atomic_max over the particles: two threads bouncing one cache line cost more
@@ -470,11 +509,18 @@ class Simulation:
         for i in range(n):
             if forces_only == 0 and self.particles.active[i] == 1:
                 self._kick_drift_i(i, dt)
-        for i in range(n):
-            self._forces_own(i, L, dt * (1 - forces_only))
+        if ti.static(self.atomic):
+            for i in range(n):
+                self._forces_own(i, L, 0, dt * (1 - forces_only))
+        else:
+            # a chunk per task: Taichi hands out up to 512 iterations per task, so iterations
+            # THREAD_STRIDE apart fall in different ones (a small range may go to one thread)
+            for kk in range(self.chunks * THREAD_STRIDE):
+                if kk % THREAD_STRIDE == 0:
+                    self._forces_chunk(L, kk // THREAD_STRIDE, dt * (1 - forces_only))
         for i in range(n):
             if self.particles.active[i] == 1:
-                self._forces_mirror(i, L)
+                self._forces_gather(i)
                 if forces_only == 0:
                     d_now, d_next = self._kick_end_i(i, dt, t_now)
                     if d_next > trigger:
@@ -493,24 +539,28 @@ class Simulation:
         return g
 
     @ti.func
-    def _step_block(self, L, lo, hi, dt, t_now, forces_only, w, nt: ti.template(), gen):
-        """One step of particles lo .. hi, worker w of nt (drift | own pairs | mirror sums + kick, a
-        barrier between the phases); forces_only=1: one force evaluation of the current state with
-        zero history increment. Returns the displacement maxima of all workers (now, after the next
-        drift) and the barrier count."""
+    def _step_block(self, L, dt, t_now, forces_only, w, nt: ti.template(), gen):
+        """One step of worker w of nt: its chunks' particles (drift | own pairs | partner shares +
+        kick, a barrier between the phases); forces_only=1: one force evaluation of the current
+        state with zero history increment. Returns the displacement maxima of all workers (now,
+        after the next drift) and the barrier count."""
+        c0 = w * (self.chunks // nt)
+        c1 = c0 + self.chunks // nt
+        lo = self.split[c0]
+        hi = self.split[c1]
         if forces_only == 0:
             for i in range(lo, hi):
                 if self.particles.active[i] == 1:
                     self._kick_drift_i(i, dt)
         g = self._sync(gen, nt)
-        for i in range(lo, hi):
-            self._forces_own(i, L, dt * (1 - forces_only))
+        for k in range(c0, c1):
+            self._forces_chunk(L, k, dt * (1 - forces_only))
         g = self._sync(g, nt)
         d_now_max = 0.0
         d_next_max = 0.0
         for i in range(lo, hi):
             if self.particles.active[i] == 1:
-                self._forces_mirror(i, L)
+                self._forces_gather(i)
                 if forces_only == 0:
                     d_now, d_next = self._kick_end_i(i, dt, t_now)
                     d_now_max = ti.max(d_now_max, d_now)
@@ -535,7 +585,7 @@ class Simulation:
         go = True
         while go and (s < nsteps or forces_only == 1):
             t_now = t0 + ti.cast(s + 1, ti.f64) * dt
-            d_now_max, d_next_max, g = self._step_block(L, 0, n, dt, t_now, forces_only, 0, 1, 0)
+            d_now_max, d_next_max, g = self._step_block(L, dt, t_now, forces_only, 0, 1, 0)
             self.disp[0] = d_now_max
             self.disp[1] = d_next_max
             s += 1
@@ -555,28 +605,10 @@ class Simulation:
                 self.bar[17] = 1  # stuck (a worker never came): every worker leaves
 
     @ti.kernel
-    def _split_rows(self, n: ti.i32, L: ti.template(), nt: ti.i32):
-        # worker ranges with equal shares of pool entries + particles (the cost of a step)
-        total = L.start[n] + n
-        self.split[0] = 0
-        self.split[nt] = n
-        for t in range(1, nt):
-            goal = total * t // nt
-            a = 0
-            b = n
-            while a < b:  # first i with start[i] + i >= goal
-                m = (a + b) // 2
-                if L.start[m] + m < goal:
-                    a = m + 1
-                else:
-                    b = m
-            self.split[t] = a
-
-    @ti.kernel
     def _steps_threads(self, n: ti.i32, L: ti.template(), dt: float, t0: ti.f64, nsteps: ti.i32,
                        half_skin: float, nt: ti.template()) -> ti.i32:
-        # Many whole steps in one launch on nt persistent workers: worker w owns particles
-        # split[w] .. split[w+1] and the workers meet at a spin barrier between the phases of a
+        # Many whole steps in one launch on nt persistent workers: worker w owns the particles of
+        # its chunks and the workers meet at a spin barrier between the phases of a
         # step, which the one-launch-per-phase scheme pays for with a thread-pool wake-up each.
         # Stops when the next drift would take a particle past skin/2 (all workers take the same
         # decision from the same maxima).
@@ -593,8 +625,7 @@ class Simulation:
                 d_next_max = 0.0
                 while go and s < nsteps:
                     t_now = t0 + ti.cast(s + 1, ti.f64) * dt
-                    d_now_max, d_next_max, gen = self._step_block(L, self.split[w], self.split[w + 1], dt, t_now,
-                                                                  0, w, nt, gen)
+                    d_now_max, d_next_max, gen = self._step_block(L, dt, t_now, 0, w, nt, gen)
                     s += 1
                     if d_next_max > half_skin or self.bar[17] != 0:
                         go = False
@@ -656,12 +687,9 @@ class Simulation:
     # ------------------------------------------------------------------ running
     def _setup(self) -> None:
         self._resolve()
-
-    # ------------------------------------------------------------------ running
-    def _setup(self) -> None:
-        self._resolve()
         if self._need_build:
             self._build()
+        self._chunk()
         if not self._forces_valid:
             # initial forces with zero history increment: repeated setups do not advance history
             n, dt = self.particles.high, self.dt
@@ -670,6 +698,30 @@ class Simulation:
             else:
                 self._step_parallel(n, self.grid.pool, dt, self.time, 1, 1.0, 1.0)
             self._forces_valid = True
+
+    def _chunk(self) -> None:
+        """Split the slots 0 .. high into ``chunks`` ranges of equal numbers of live particles.
+
+        Only when the particles were added, removed or renumbered (by the host: a discharge
+        through an outlet keeps the split), never at a neighbour build: the summation order, and
+        so the bits, must not depend on when the lists were rebuilt (a resumed run rebuilds at
+        once, the straight run later). Checkpoints keep the split for the same reason.
+        """
+        high = self.particles.high
+        if not self._split_dirty and self._split_np[-1] == high:
+            return
+        cum = np.cumsum(self.particles.active.to_numpy()[:high], dtype=np.int64)
+        total = int(cum[-1]) if high else 0
+        goals = (total * np.arange(1, self.chunks)) // self.chunks
+        split = np.zeros(self.chunks + 1, np.int32)
+        split[1:-1] = np.searchsorted(cum, goals, side="right") if high else 0
+        split[-1] = high
+        self._set_split(split)
+
+    def _set_split(self, split) -> None:
+        self._split_np = np.asarray(split, np.int32).copy()
+        self.split.from_numpy(self._split_np)
+        self._split_dirty = False
 
     def _build(self) -> None:
         t0 = _time.perf_counter()
@@ -681,6 +733,7 @@ class Simulation:
         """Advance up to ``nsteps`` whole steps without a rebuild; returns the steps done."""
         n = self.particles.high
         dt = self.dt
+        self._chunk()
         half = 0.5 * self.grid.skin
         # rebuild a little before skin/2 is reached: the predicted next drift and the real one
         # differ by rounding, which must never push a particle past skin/2 unnoticed
@@ -688,9 +741,6 @@ class Simulation:
         if self.execution == "serial":
             done = int(self._steps_serial(n, self.grid.pool, dt, self.time, nsteps, trigger, 0))
         elif self.execution == "threads":
-            if self._split_key != (n, self.grid.builds):
-                self._split_rows(n, self.grid.pool, self.n_threads)
-                self._split_key = (n, self.grid.builds)
             done = int(self._steps_threads(n, self.grid.pool, dt, self.time, nsteps, trigger, self.n_threads))
             if done < 0:
                 raise SimulationError(
@@ -861,6 +911,7 @@ class Simulation:
             f = getattr(st, k)
             f.from_numpy(f.to_numpy()[perm])
         st.high = n_act
+        self._split_dirty = True
         g.load_rows(start.astype(np.int32), new_key[order].astype(np.int32), ft[order], mr[order])
         # build now, not at the next run: a sort from a run() callback must leave consistent rows
         self._build()
@@ -884,7 +935,8 @@ class Simulation:
         a.update(gates=self.walls.sl_open.to_numpy(), clock=np.array([self.time, self.steps]),
                  dt=np.array(np.nan if self.dt is None else self.dt), high=np.array(self.particles.high),
                  r_max=np.array(self._r_max),
-                 r_min=np.array([[m, r] for m, r in self._r_min_by_mat.items()]).reshape(-1, 2))
+                 r_min=np.array([[m, r] for m, r in self._r_min_by_mat.items()]).reshape(-1, 2),
+                 **({} if self._split_dirty else {"split": self._split_np}))
         if self.grid is not None:
             r = self.grid.rows_numpy(self.particles.high)
             a.update(nb_start=r["start"], nb_key=r["key"], nb_ft=r["ft"], nb_mr=r["mr"],
@@ -908,6 +960,9 @@ class Simulation:
         self.particles.high = int(d["high"])
         self._r_max = float(d["r_max"])
         self._r_min_by_mat = {int(m): float(r) for m, r in d["r_min"]}
+        self._split_dirty = True
+        if "split" in d and len(d["split"]) == self.chunks + 1 and int(d["split"][-1]) == self.particles.high:
+            self._set_split(d["split"])  # the run's own chunks: the same summation order, the same bits
         if np.isfinite(d["dt"]):
             self.dt = float(d["dt"])
         if "nb_j" in d or "ws_id" in d:
@@ -953,9 +1008,11 @@ class Simulation:
         return self.particles.count()
 
     def memory_bytes(self) -> int:
-        """Bytes allocated for the particle state, neighbour grid and contact history (pair pool, stash included)."""
+        """Bytes allocated for the particle state, neighbour grid, contact history (pair pool) and the
+        chunks' force accumulators."""
         grid = self.grid.nbytes if self.grid is not None else 0
-        return ParticleState.BYTES_PER_PARTICLE[self.precision] * self.capacity + grid
+        acc = 2 * 3 * (4 if self.precision == "f32" else 8) * self.chunks * self.capacity
+        return ParticleState.BYTES_PER_PARTICLE[self.precision] * self.capacity + grid + acc
 
     def memory_bytes_per_slot(self) -> int:
         """:meth:`memory_bytes` per particle slot (per live particle: divide by the count instead)."""

@@ -1,4 +1,4 @@
-"""The execution modes compute the same steps, bit for bit.
+"""The execution modes compute the same steps, bit for bit; the GPU's atomic accumulation agrees.
 
 "serial" (one thread, many steps per launch, serial neighbour builds), "threads" (persistent CPU
 workers meeting at spin barriers) and "parallel" (one multi-threaded launch per phase, parallel
@@ -21,13 +21,14 @@ STEEL = Material("steel", 7800.0, 2e7, 0.3)
 TWO_CORES = (os.cpu_count() or 1) >= 2
 
 
-def pour(execution: str, n: int = 500, steps: int = 4000):
+def pour(execution: str, n: int = 500, steps: int = 4000, accumulate: str = "auto"):
     reset()
     rng = np.random.default_rng(11)
     pos, r, walls = outlet_box(rng, n, 10, 0.005)
     sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
                                      Interaction("bead", "steel", 0.5, 0.4, 0.05)],
-                     walls=walls, capacity=n, execution=execution, precision="f64")
+                     walls=walls, capacity=n, execution=execution, precision="f64",
+                     accumulate=accumulate)
     sim.add_particles(pos, r, "bead", velocity=rng.normal(0.0, 0.05, (n, 3)) + [0.0, 0.0, -0.3])
     sim.run(steps=steps // 2)
     sim.set_gate("outlet", True)
@@ -75,4 +76,21 @@ def test_parallel_step_that_outruns_the_skin_stops_with_a_message():
     sim.add_particles([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]], 0.001, "bead", velocity=[[0.0, 0.0, 0.0], [200.0, 0, 0]])
     with pytest.raises(SimulationError, match="skin/2"):
         sim.run(steps=5)
+    reset()
+
+
+def test_atomic_accumulation_agrees_with_chunks():
+    # the GPU's scheme (one accumulator, atomic adds), run on the CPU: the same physics, summed in
+    # another order, so equal to rounding (f64, 600 steps of a pour with wall contacts)
+    ref = pour("parallel", n=300, steps=600)
+    assert ref.accumulate == "chunks"
+    b = ref.state()  # before the next pour resets the runtime
+    sim = pour("parallel", n=300, steps=600, accumulate="atomic")
+    assert sim.atomic and sim.chunks == 1
+    a = sim.state()
+    assert np.abs(b["velocity"][b["active"]]).max() > 0.05  # moving: forces matter
+    np.testing.assert_array_equal(a["active"], b["active"])
+    np.testing.assert_allclose(a["position"], b["position"], rtol=0, atol=1e-9)
+    with pytest.raises(ConfigError, match="accumulate"):
+        Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=10, accumulate="mirror")
     reset()

@@ -1,10 +1,10 @@
 """The dense-grid Verlet list finds exactly the pairs brute force finds; history handling."""
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from taichi_dem import Interaction, Material, Simulation
+from taichi_dem import Interaction, Material, Plane, Simulation
 from taichi_dem.runtime import reset
 
 MAT = Material("m", 2500.0, 1e7, 0.25)
@@ -155,3 +155,64 @@ def test_wall_reach_boxes_skip_no_wall_within_reach():
     g.build(sim._r_max)
     assert wall_rows() == boxed
     assert sum(len(w) for w in boxed) > 300  # many wall entries of every kind were compared
+
+
+def _histories(sim):
+    """{(owner, key): (ft, mr)} of every pool entry holding a nonzero spring."""
+    r = sim.grid.rows_numpy(sim.particles.high)
+    owner = np.repeat(np.arange(sim.particles.high), np.diff(r["start"]))
+    out = {}
+    for o, k, f, m in zip(owner, r["key"], r["ft"], r["mr"], strict=True):
+        if f.any() or m.any():
+            out[(int(o), int(k))] = (f.copy(), m.copy())
+    return out
+
+
+@settings(max_examples=6, deadline=None, phases=[Phase.generate])
+@given(seed=st.integers(0, 2**31 - 1), shift=st.floats(0.0, 3.0), grow=st.booleans())
+def test_build_carries_every_history_in_place(seed, shift, grow):
+    # The build compacts the histories to the pool's front and writes the new rows over them from
+    # the back: rows shrink, grow and move. Every history must land on its pair in the new rows,
+    # and only there: nonzero springs on every entry (walls too), particles moved by up to `shift`
+    # radii (pairs leave and join rows), some removed, some re-added (fresh: no history).
+    reset()
+    rng = np.random.default_rng(seed)
+    r = 0.001
+    n = 300
+    pos = rng.uniform(0, 16 * r, (n, 3))
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.3)], walls=[Plane((0, 0, 0), (0, 0, 1), "m")],
+                     gravity=(0, 0, 0), capacity=n, skin=0.5 * r, max_neighbors=1 if grow else 16,
+                     precision="f64")
+    sim.add_particles(pos, rng.uniform(0.8 * r, r, n), "m")
+    sim._setup()
+    rows = sim.grid.rows_numpy(n)
+    m = len(rows["key"])
+    sim.grid.load_rows(rows["start"], rows["key"], rng.normal(size=(m, 3)), rng.normal(size=(m, 3)))
+    before = _histories(sim)
+    assert len(before) == m
+    s = sim.particles.to_numpy()
+    sim.particles.pos.from_numpy((s["position"] + rng.uniform(-shift * r, shift * r, (n, 3))).astype(np.float64))
+    gone = rng.choice(n, 20, replace=False)
+    sim.remove_particles(gone)
+    back = sim.add_particles(rng.uniform(0, 16 * r, (10, 3)), r, "m")  # into freed slots: fresh
+    cap0 = sim.grid.pool.cap
+    sim.grid.build(sim._r_max)
+    after = _histories(sim)
+    alive = np.ones(n, bool)
+    alive[gone] = False
+    alive[back] = True
+    fresh = np.zeros(n, bool)
+    fresh[back] = True
+    r2 = sim.grid.rows_numpy(n)
+    owner = np.repeat(np.arange(n), np.diff(r2["start"]))
+    expect = {}
+    for o, k in zip(owner.tolist(), r2["key"].tolist(), strict=True):
+        ok = not fresh[o] and (k < 0 or (alive[k] and not fresh[k]))
+        if ok and (o, k) in before:
+            expect[(o, k)] = before[(o, k)]
+    assert after.keys() == expect.keys()
+    for pk, (f, mm) in expect.items():
+        assert np.array_equal(after[pk][0], f) and np.array_equal(after[pk][1], mm), pk
+    assert len(expect) > 0.3 * len(before) or shift > 1.0  # the test carries many histories
+    if grow:
+        assert sim.grid.pool.cap >= cap0
