@@ -106,6 +106,7 @@ class NeighborGrid:
         self.max_cells = max(4096, 8 * cap)
         self._alloc_cells(1024)
         self.builds = 0
+        self.rows = 0  # particles [0, rows) have rows in the pool (the rest: none yet)
         self.grows = 0
 
     def _alloc_cells(self, n: int) -> None:
@@ -385,6 +386,7 @@ class NeighborGrid:
         self._expand(n, self.pool)
         self._commit(n, self.serial)
         self.builds += 1
+        self.rows = n
 
     def load_rows(self, start: np.ndarray, key: np.ndarray, ft: np.ndarray, mr: np.ndarray) -> None:
         """Install saved rows (a checkpoint); the next build carries their history."""
@@ -392,6 +394,7 @@ class NeighborGrid:
         if total > self.pool.cap:
             self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
         L = self.pool
+        self.rows = len(start) - 1
         s = np.full(L.n + 1, total, np.int32)
         s[: len(start)] = start
         L.start.from_numpy(s)

@@ -273,6 +273,7 @@ class Simulation:
         self.particles.remove(indices)
         self._forces_valid = False
         self._split_dirty = True
+        self._need_build = True  # the chunks are split from lists built now
 
     # ------------------------------------------------------------------ time step
     def rayleigh_time(self) -> float:
@@ -699,18 +700,32 @@ class Simulation:
                 self._step_parallel(n, self.grid.pool, dt, self.time, 1, 1.0, 1.0)
             self._forces_valid = True
 
-    def _chunk(self) -> None:
-        """Split the slots 0 .. high into ``chunks`` ranges of equal numbers of live particles.
+    @ti.kernel
+    def _row_work(self, n: ti.i32, L: ti.template()):
+        # a live particle's share of a step: its pool entries + 1
+        for i in range(n):
+            w = 0
+            if self.particles.active[i] == 1:
+                w = L.start[i + 1] - L.start[i] + 1
+            self.grid.cnt[i] = w
 
-        Only when the particles were added, removed or renumbered (by the host: a discharge
-        through an outlet keeps the split), never at a neighbour build: the summation order, and
-        so the bits, must not depend on when the lists were rebuilt (a resumed run rebuilds at
-        once, the straight run later). Checkpoints keep the split for the same reason.
+    def _chunk(self) -> None:
+        """Split the slots 0 .. high into ``chunks`` ranges of equal work (live particles and
+        their pool entries, from a neighbour build made now).
+
+        Only when the host added, removed or renumbered particles (a discharge through an outlet
+        keeps the split), each of which also asks for a build: the split is made from lists built
+        at that step, in any run, so the summation order, and so the bits, do not depend on when
+        the lists were last rebuilt (a resumed run rebuilds at once, the straight run later).
+        Checkpoints keep the split for the same reason.
         """
         high = self.particles.high
         if not self._split_dirty and self._split_np[-1] == high:
             return
-        cum = np.cumsum(self.particles.active.to_numpy()[:high], dtype=np.int64)
+        if self._need_build or self.grid.rows != high:
+            self._build()
+        self._row_work(high, self.grid.pool)
+        cum = np.cumsum(self.grid.cnt.to_numpy()[:high], dtype=np.int64)
         total = int(cum[-1]) if high else 0
         goals = (total * np.arange(1, self.chunks)) // self.chunks
         split = np.zeros(self.chunks + 1, np.int32)
@@ -731,9 +746,10 @@ class Simulation:
 
     def _advance(self, nsteps: int) -> int:
         """Advance up to ``nsteps`` whole steps without a rebuild; returns the steps done."""
+        if self._need_build or self._split_dirty or not self._forces_valid:
+            self._setup()  # particles added or removed by a run() callback
         n = self.particles.high
         dt = self.dt
-        self._chunk()
         half = 0.5 * self.grid.skin
         # rebuild a little before skin/2 is reached: the predicted next drift and the real one
         # differ by rounding, which must never push a particle past skin/2 unnoticed
