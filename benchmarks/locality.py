@@ -99,6 +99,7 @@ def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
         t0 = time.perf_counter()
         sorted_.sort_by_cell()
         sorts.append(time.perf_counter() - t0)
+    sorted_._setup()  # the chunks of the new order
     timers = {"unsorted": _passes(plain), "sorted": _passes(sorted_)}
     kept = {k: (s.particles.force.to_numpy(), s.particles.torque.to_numpy())
             for k, s in (("unsorted", plain), ("sorted", sorted_))}

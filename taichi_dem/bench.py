@@ -49,7 +49,7 @@ def _phase_times(sim, reps=20) -> dict:
     step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0, 1.0, 1.0), reps)
     forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1, 1.0, 1.0), reps)
     walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
-    build = _timed(sim._build, max(3, reps // 4))  # as a run builds (chunks split again included)
+    build = _timed(sim._build, max(3, reps // 4))  # as a run builds
     L = sim.grid.pool  # a build may have grown the pool
     # the multi-step kernel of the run's own mode, 10 steps a launch (no early stop; timing only)
     if sim.execution == "serial":

@@ -208,7 +208,7 @@ class NeighborGrid:
         """The one pass over the cells: each particle's row (walls within the reach, then every
         j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of K ids
         and copied to ``L.tmp`` at a place reserved with an atomic cursor (the place does not
-        matter: the rows are put in particle order by :meth:`_place`). Rows longer than K, or a
+        matter: the rows are put in particle order by :meth:`_expand`). Rows longer than K, or a
         pool too small for all, are only counted; the host then grows and sweeps again."""
         self.cursor[None] = 0
         self.needed[None] = 0
@@ -404,9 +404,14 @@ class NeighborGrid:
             field.from_numpy(full)
 
     def rows_numpy(self, high: int) -> dict[str, np.ndarray]:
-        """The owned rows of particles [0, high): start (high + 1), key, ft, mr (start[-1] entries)."""
+        """The owned rows of particles [0, high): start (high + 1), key, ft, mr (start[-1] entries).
+
+        Particles at or past the last build's count (added since) have empty rows."""
         L = self.pool
-        start = L.start.to_numpy()[: high + 1]
+        rows = min(self.rows, high)
+        start = np.empty(high + 1, np.int32)
+        start[: rows + 1] = L.start.to_numpy()[: rows + 1]
+        start[rows + 1:] = start[rows]
         total = int(start[-1]) if high > 0 else 0
         return {"start": start, "key": L.key.to_numpy()[:total], "ft": L.ft.to_numpy()[:total],
                 "mr": L.mr.to_numpy()[:total]}

@@ -168,8 +168,9 @@ class Simulation:
         self.n_threads = n_threads if execution == "threads" else 1
         # Force accumulation. CPU: the particles are split into ``chunks`` ranges of equal work
         # (one per pool thread), each swept in slot order by one thread, which adds the partner's
-        # share of each pair into the chunk's own accumulator; a last pass sums a particle's own
-        # rows and the chunks' accumulators in chunk order. The summation order depends on the
+        # share of each pair into the chunk's own accumulator (plain loads and stores: no other
+        # thread writes it); a last pass sums a particle's own rows and the chunks' accumulators
+        # in chunk order. The summation order depends on the
         # chunk count only, so every execution mode gives the same bits for the same count. GPU:
         # one accumulator with atomic adds (the order is the hardware's).
         if accumulate not in ("auto", "chunks", "atomic"):
@@ -435,9 +436,11 @@ class Simulation:
                     if ti.static(self.atomic):
                         ti.atomic_add(self.acc_f[0, j], -df2)
                         ti.atomic_add(self.acc_t[0, j], dmj)
-                    else:  # only this chunk's thread writes row k
-                        self.acc_f[k, j] += -df2
-                        self.acc_t[k, j] += dmj
+                    else:
+                        # only this chunk's thread writes row k: a plain load and store (`+=` on a
+                        # field in a parallel loop compiles to an atomic compare-and-swap loop)
+                        self.acc_f[k, j] = self.acc_f[k, j] - df2
+                        self.acc_t[k, j] = self.acc_t[k, j] + dmj
             st.force[i] = f
             st.torque[i] = t
 
@@ -952,6 +955,7 @@ class Simulation:
                  dt=np.array(np.nan if self.dt is None else self.dt), high=np.array(self.particles.high),
                  r_max=np.array(self._r_max),
                  r_min=np.array([[m, r] for m, r in self._r_min_by_mat.items()]).reshape(-1, 2),
+                 forces_valid=np.array(self._forces_valid),
                  **({} if self._split_dirty else {"split": self._split_np}))
         if self.grid is not None:
             r = self.grid.rows_numpy(self.particles.high)
@@ -989,7 +993,8 @@ class Simulation:
             self._resolve()
             self.grid.load_rows(d["nb_start"], d["nb_key"], d["nb_ft"], d["nb_mr"])
             self._need_build = True  # rebuild (history is carried) to refresh the wall entries
-            self._forces_valid = True
+            # the saved forces, unless the run had added particles since it last evaluated them
+            self._forces_valid = bool(d["forces_valid"]) if "forces_valid" in d else True
         return {k[2:]: d[k] for k in d.files if k.startswith("x_")}
 
     # ------------------------------------------------------------------ control & output

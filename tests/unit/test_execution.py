@@ -94,3 +94,34 @@ def test_atomic_accumulation_agrees_with_chunks():
     with pytest.raises(ConfigError, match="accumulate"):
         Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=10, accumulate="mirror")
     reset()
+
+
+def test_checkpoint_taken_right_after_an_addition_resumes_bit_for_bit(tmp_path):
+    # particles added since the last build have no rows yet and the forces are stale: both must
+    # survive the checkpoint, and the resumed run must give the straight run's bits (its lists are
+    # rebuilt at the load, the straight run's at the next step: the chunks must not depend on it)
+    def fresh():
+        reset()
+        rng = np.random.default_rng(5)
+        pos, r, walls = outlet_box(rng, 300, 10, 0.005)
+        sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
+                                         Interaction("bead", "steel", 0.5, 0.4, 0.05)],
+                         walls=walls, capacity=400, precision="f64")
+        return sim, pos, r
+
+    sim, pos, r = fresh()
+    sim.add_particles(pos[:250], r[:250], "bead")
+    sim.run(steps=700)
+    sim.add_particles(pos[250:] + [0.0, 0.0, 0.002], r[250:], "bead")  # no build yet
+    path = tmp_path / "ck.npz"
+    sim.save_checkpoint(path)
+    sim.run(steps=700)
+    ref = sim.state()
+    sim2, _, _ = fresh()
+    sim2.load_checkpoint(path)
+    sim2.run(steps=700)
+    s = sim2.state()
+    assert ref["active"].sum() == 300
+    for k in ("position", "velocity", "angular_velocity"):
+        np.testing.assert_array_equal(s[k], ref[k], err_msg=k)
+    reset()
