@@ -171,7 +171,8 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
 
 def _state_figures(sim) -> dict:
     return {"contacts_per_step": sim.contact_count(), "bytes_per_slot": sim.memory_bytes_per_slot(),
-            "memory_bytes": sim.memory_bytes(), "pair_entries": sim.grid.pool.cap}
+            "memory_bytes": sim.memory_bytes(), "pair_entries": sim.grid.pool.cap,
+            "pair_entries_used": int(sim.grid.pool.start[sim.grid.rows]), "pool_grows": sim.grid.grows}
 
 
 def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, **extra) -> dict:

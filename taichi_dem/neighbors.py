@@ -50,15 +50,26 @@ class Pool:
 
     def __init__(self, n_particles: int, cap: int, fp):
         self.cap = int(cap)
-        vec3 = ti.types.vector(3, fp)
         self.fsize = 4 if fp == ti.f32 else 8
         self.n = int(n_particles)
-        self.start = ti.field(ti.i32, shape=self.n + 1)
-        # one spare entry: a loop condition may read one past a row's end
-        self.key = ti.field(ti.i32, shape=self.cap + 1)
-        self.ft = vec3.field(shape=self.cap + 1)  # tangential spring force on the owner [N]
-        self.mr = vec3.field(shape=self.cap + 1)  # rolling spring torque on the owner [N m]
-        self.tmp = ti.field(ti.i32, shape=self.cap + 1)  # build: rows as the sweep wrote them
+        # a tree of its own, freed when a larger pool replaces this one (``destroy``)
+        fb = ti.FieldsBuilder()
+        self.start = ti.field(ti.i32)
+        fb.dense(ti.i, self.n + 1).place(self.start)
+        self.key = ti.field(ti.i32)
+        self.ft = ti.Vector.field(3, fp)  # tangential spring force on the owner [N]
+        self.mr = ti.Vector.field(3, fp)  # rolling spring torque on the owner [N m]
+        self.tmp = ti.field(ti.i32)  # build: rows as the sweep wrote them
+        for f in (self.key, self.ft, self.mr, self.tmp):  # one array each (struct of arrays)
+            # one spare entry: a loop condition may read one past a row's end
+            fb.dense(ti.i, self.cap + 1).place(f)
+        self._tree = fb.finalize()
+
+    def destroy(self) -> None:
+        """Free the arrays (Taichi keeps fields until their tree is destroyed)."""
+        if self._tree is not None:
+            self._tree.destroy()
+            self._tree = None
 
     @property
     def nbytes(self) -> int:
@@ -379,9 +390,13 @@ class NeighborGrid:
             if need > self.k_row:  # a longer row than the local array holds: recompile, larger
                 self.k_row = 16 * int(math.ceil(1.25 * need / 16))
             if total > self.pool.cap:  # the histories are compacted from the old pool into the new
+                if self.pool is not old:
+                    self.pool.destroy()
                 self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
                 self.grows += 1
         self._compact(n, old, self.pool)
+        if old is not self.pool:
+            old.destroy()
         self._scan(n, self.cnt, self.pool.start)
         self._expand(n, self.pool)
         self._commit(n, self.serial)
@@ -392,6 +407,7 @@ class NeighborGrid:
         """Install saved rows (a checkpoint); the next build carries their history."""
         total = int(start[-1])
         if total > self.pool.cap:
+            self.pool.destroy()
             self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
         L = self.pool
         self.rows = len(start) - 1
