@@ -347,7 +347,7 @@ class ExchangerRun:
         t, dt = sim.time, sim.dt
         self._collect_discharge()
         # sort before recycling: the re-inserted particles take the free slots after the sorted ones
-        # (they enter at the top, the end of the cell order), and one neighbour build serves both
+        # (they enter at the top, the end of the cell order); each of the two builds its lists
         if self._due(t, self.cfg.run.sort_interval_s, dt):
             self._sort()
         if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):

@@ -425,14 +425,14 @@ class Simulation:
             ii = st.inertia[i] + mi * ri * ri
             mat_i = st.material[i]
             for p in range(p0, L.start[i + 1]):
-                touching, df2, dm2, dmj, fh, mh = self._pair(L.key[p], pi, ri, vi, wi, mi, ii, mat_i,
+                j = L.key[p]  # once: the history stores below may alias the key for the compiler
+                touching, df2, dm2, dmj, fh, mh = self._pair(j, pi, ri, vi, wi, mi, ii, mat_i,
                                                              L.ft[p], L.mr[p], dt)
                 L.ft[p] = fh  # zero when the contact is open: history dropped
                 L.mr[p] = mh
                 if touching == 1:
                     f += df2
                     t += dm2
-                    j = L.key[p]
                     if ti.static(self.atomic):
                         ti.atomic_add(self.acc_f[0, j], -df2)
                         ti.atomic_add(self.acc_t[0, j], dmj)

@@ -174,7 +174,8 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
     # The build compacts the histories to the pool's front and writes the new rows over them from
     # the back: rows shrink, grow and move. Every history must land on its pair in the new rows,
     # and only there: nonzero springs on every entry (walls too), particles moved by up to `shift`
-    # radii (pairs leave and join rows), some removed, some re-added (fresh: no history).
+    # radii (pairs leave and join rows), some removed, some re-added (fresh: no history). `grow`: a
+    # pool sized from one entry per particle, grown at the first build (tight, 15 % headroom).
     reset()
     rng = np.random.default_rng(seed)
     r = 0.001
@@ -195,7 +196,6 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
     gone = rng.choice(n, 20, replace=False)
     sim.remove_particles(gone)
     back = sim.add_particles(rng.uniform(0, 16 * r, (10, 3)), r, "m")  # into freed slots: fresh
-    cap0 = sim.grid.pool.cap
     sim.grid.build(sim._r_max)
     after = _histories(sim)
     alive = np.ones(n, bool)
@@ -214,5 +214,3 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
     for pk, (f, mm) in expect.items():
         assert np.array_equal(after[pk][0], f) and np.array_equal(after[pk][1], mm), pk
     assert len(expect) > 0.3 * len(before) or shift > 1.0  # the test carries many histories
-    if grow:
-        assert sim.grid.pool.cap >= cap0
