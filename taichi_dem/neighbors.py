@@ -64,6 +64,9 @@ class Pool:
             # one spare entry: a loop condition may read one past a row's end
             fb.dense(ti.i, self.cap + 1).place(f)
         self._tree = fb.finalize()
+        # a kernel now: Taichi checks new vector fields at the next compile, and a pool destroyed
+        # before one (a checkpoint's rows replace the first pool at once) left it reading freed memory
+        self.start.fill(0)
 
     def destroy(self) -> None:
         """Free the arrays (Taichi keeps fields until their tree is destroyed)."""

@@ -125,3 +125,32 @@ def test_checkpoint_taken_right_after_an_addition_resumes_bit_for_bit(tmp_path):
     for k in ("position", "velocity", "angular_velocity"):
         np.testing.assert_array_equal(s[k], ref[k], err_msg=k)
     reset()
+
+
+def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path):
+    # the loading run's first pool is replaced (destroyed) before any kernel has run: Taichi checks
+    # the shapes of new vector fields at the next compile, which once read the freed pool (an
+    # error or a segfault)
+    def fresh():
+        reset()
+        rng = np.random.default_rng(3)
+        pos, r, walls = outlet_box(rng, 300, 10, 0.005)
+        sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
+                                         Interaction("bead", "steel", 0.5, 0.4, 0.05)],
+                         walls=walls, capacity=300, max_neighbors=1)
+        return sim, pos, r
+
+    sim, pos, r = fresh()
+    sim.add_particles(pos, r, "bead")
+    sim.run(steps=600)
+    path = tmp_path / "ck.npz"
+    sim.save_checkpoint(path)
+    sim.run(steps=50)
+    ref = sim.state()
+    sim2, _, _ = fresh()
+    cap0 = sim2.grid.pool.cap if sim2.grid is not None else max(64, 300 // 4)
+    sim2.load_checkpoint(path)
+    assert sim2.grid.pool.cap > cap0  # the case: the saved rows did not fit the first pool
+    sim2.run(steps=50)
+    np.testing.assert_array_equal(sim2.state()["position"], ref["position"])
+    reset()
