@@ -43,6 +43,8 @@ SERIAL_CAPACITY = 12000
 THREAD_STRIDE = 4096
 #: spins of a barrier before the run is declared stuck (seconds at ~20 ns per spin)
 BARRIER_SPINS = 1 << 30
+#: entries of a neighbour row listed per block by the force pass's branch-free sweep (a local array)
+ROW_BLOCK = 32
 
 
 @ti.func
@@ -371,10 +373,11 @@ class Simulation:
         return f, t, p
 
     @ti.func
-    def _pair(self, j, pi, ri, vi, wi, mi, ii, mat_i, ft_old, mr_old, dt):
+    def _pair(self, j, dvec, d2, pi, ri, vi, wi, mi, ii, mat_i, ft_old, mr_old, dt):
         """Contact of particle i (position, radius, velocity, spin, mass, inertia about the centre +
-        m r² and material, read once per row by the caller) with particle j: (touching, force on i,
-        torque on i, torque on j, ft_new, mr_new); j feels −force. All zero when not touching."""
+        m r² and material, read once per row by the caller) with particle j at centre offset dvec
+        (|dvec|² = d2 < (ri + rj)²): (touching, force on i, torque on i, torque on j, ft_new,
+        mr_new); j feels −force. All zero when not touching (rounding, or coincident centres)."""
         st = self.particles
         touching = 0
         df = ti.Vector([0.0, 0.0, 0.0])
@@ -382,33 +385,34 @@ class Simulation:
         dmj = ti.Vector([0.0, 0.0, 0.0])
         fh = ti.Vector([0.0, 0.0, 0.0])
         mh = ti.Vector([0.0, 0.0, 0.0])
-        dvec = st.pos[j] - pi
         rj = st.radius[j]
-        d2 = dvec.norm_sqr()
-        rs = ri + rj
-        # the square root only for touching pairs: about half of the entries are within the skin only
-        if st.active[j] == 1 and d2 < rs * rs:
-            dist = ti.sqrt(d2)
-            delta = rs - dist
-            if delta > 0.0 and dist > 0.0:
-                touching = 1
-                nv = dvec / dist
-                mj = st.mass[j]
-                r_star = ri * rj / (ri + rj)
-                m_star = mi * mj / (mi + mj)
-                ij = st.inertia[j] + mj * rj * rj
-                i_roll = ii * ij / (ii + ij)
-                p = self.pair[mat_i, st.material[j]]
-                df, dm, dmj, fh, mh = self._resolve_contact(
-                    delta, nv, vi, st.vel[j], wi, st.omega[j],
-                    ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
-                    ft_old, mr_old, dt)
+        dist = ti.sqrt(d2)
+        delta = ri + rj - dist
+        if delta > 0.0 and dist > 0.0:
+            touching = 1
+            nv = dvec / dist
+            mj = st.mass[j]
+            r_star = ri * rj / (ri + rj)
+            m_star = mi * mj / (mi + mj)
+            ij = st.inertia[j] + mj * rj * rj
+            i_roll = ii * ij / (ii + ij)
+            p = self.pair[mat_i, st.material[j]]
+            df, dm, dmj, fh, mh = self._resolve_contact(
+                delta, nv, vi, st.vel[j], wi, st.omega[j],
+                ri - 0.5 * delta, rj - 0.5 * delta, r_star, m_star, i_roll, p,
+                ft_old, mr_old, dt)
         return touching, df, dm, dmj, fh, mh
 
     @ti.func
     def _forces_own(self, i, L, k, dt):
         """Pass 1 for particle i of chunk k: m g + walls + its own row's partners j > i, each pair
-        computed here once; the partner's share goes to chunk k's accumulator (atomically on a GPU)."""
+        computed here once; the partner's share goes to chunk k's accumulator (atomically on a GPU).
+
+        The row is read in blocks of ``ROW_BLOCK`` entries, twice: a branch-free sweep lists the
+        entries within reach (and clears the others' histories), then the contact law runs on the
+        listed ones. About half of the entries are within the skin only, at random: one loop with
+        an `if touching` mispredicted that branch so often that it took a fifth of the force pass.
+        The sums run in row order as before."""
         st = self.particles
         if st.active[i] == 1:
             mi = st.mass[i]
@@ -424,23 +428,42 @@ class Simulation:
             wi = st.omega[i]
             ii = st.inertia[i] + mi * ri * ri
             mat_i = st.material[i]
-            for p in range(p0, L.start[i + 1]):
-                j = L.key[p]  # once: the history stores below may alias the key for the compiler
-                touching, df2, dm2, dmj, fh, mh = self._pair(j, pi, ri, vi, wi, mi, ii, mat_i,
-                                                             L.ft[p], L.mr[p], dt)
-                L.ft[p] = fh  # zero when the contact is open: history dropped
-                L.mr[p] = mh
-                if touching == 1:
-                    f += df2
-                    t += dm2
-                    if ti.static(self.atomic):
-                        ti.atomic_add(self.acc_f[0, j], -df2)
-                        ti.atomic_add(self.acc_t[0, j], dmj)
-                    else:
-                        # only this chunk's thread writes row k: a plain load and store (`+=` on a
-                        # field in a parallel loop compiles to an atomic compare-and-swap loop)
-                        self.acc_f[k, j] = self.acc_f[k, j] - df2
-                        self.acc_t[k, j] = self.acc_t[k, j] + dmj
+            p1 = L.start[i + 1]
+            near = ti.Vector([0] * ROW_BLOCK, dt=ti.i32)
+            b = p0
+            while b < p1:
+                b1 = ti.min(b + ROW_BLOCK, p1)
+                cnt = 0
+                for p in range(b, b1):
+                    j = L.key[p]
+                    dvec = st.pos[j] - pi
+                    rs = ri + st.radius[j]
+                    inside = ti.select(st.active[j] == 1 and dvec.norm_sqr() < rs * rs, 1, 0)
+                    near[cnt] = p
+                    cnt += inside
+                    keep = ti.cast(inside, self.fp)  # out of reach: history dropped (× 0, no branch)
+                    L.ft[p] = L.ft[p] * keep
+                    L.mr[p] = L.mr[p] * keep
+                for c in range(cnt):
+                    p = near[c]
+                    j = L.key[p]  # once: the history stores below may alias the key for the compiler
+                    dvec = st.pos[j] - pi
+                    touching, df2, dm2, dmj, fh, mh = self._pair(j, dvec, dvec.norm_sqr(), pi, ri, vi, wi, mi, ii,
+                                                                 mat_i, L.ft[p], L.mr[p], dt)
+                    L.ft[p] = fh  # zero when the contact is open: history dropped
+                    L.mr[p] = mh
+                    if touching == 1:
+                        f += df2
+                        t += dm2
+                        if ti.static(self.atomic):
+                            ti.atomic_add(self.acc_f[0, j], -df2)
+                            ti.atomic_add(self.acc_t[0, j], dmj)
+                        else:
+                            # only this chunk's thread writes row k: a plain load and store (`+=` on a
+                            # field in a parallel loop compiles to an atomic compare-and-swap loop)
+                            self.acc_f[k, j] = self.acc_f[k, j] - df2
+                            self.acc_t[k, j] = self.acc_t[k, j] + dmj
+                b = b1
             st.force[i] = f
             st.torque[i] = t
 

@@ -28,6 +28,8 @@ import taichi as ti
 
 SQRT_5_6 = 0.9128709291752769  # sqrt(5/6), from the Tsuji damping coefficient
 PI = 3.141592653589793
+#: a floor for divisors that only matter when positive (a normal number in f32)
+TINY = 1e-30
 
 
 @ti.func
@@ -62,10 +64,9 @@ def hertz_mindlin(delta, delta_rate, v_t, ft_old, r_star, m_star, p, dt):
     ft = ft_hist - c_t * v_t
     f_cap = p.mu_s * ti.max(fn, 0.0)
     ft_mag = ft.norm()
-    if ft_mag > f_cap:
-        scale = 0.0
-        if ft_mag > 0.0:
-            scale = f_cap / ft_mag
-        ft = ft * scale
-        ft_hist = ft + c_t * v_t
+    # selects, not a branch: whether a contact slides is random across a flowing bed, and a
+    # mispredicted branch per contact cost more than the division it saved (TINY keeps x/0 out)
+    slides = ft_mag > f_cap
+    ft = ft * ti.select(slides, f_cap / ti.max(ft_mag, TINY), 1.0)
+    ft_hist = ti.select(slides, ft + c_t * v_t, ft_hist)
     return fn, ft, ft_hist, kn

@@ -7,6 +7,8 @@ on body i (body j receives the opposite).
 
 import taichi as ti
 
+from taichi_dem.contact.hertz_mindlin import TINY
+
 
 @ti.func
 def rolling_none(omega_r, mr_old, fn, kn, r_star, i_roll, p, dt):
@@ -44,10 +46,8 @@ def rolling_epsd(omega_r, mr_old, fn, kn, r_star, i_roll, p, dt):
     m_max = p.mu_r * r_star * ti.max(fn, 0.0)
     m_mag = m_k.norm()
     torque = m_k - p.eta_r * 2.0 * ti.sqrt(i_roll * k_r) * omega_r
-    if m_mag > m_max:
-        scale = 0.0
-        if m_mag > 0.0:
-            scale = m_max / m_mag
-        m_k = m_k * scale
-        torque = m_k
+    # selects, not a branch (mobilised or not is random across a bed; see hertz_mindlin)
+    full = m_mag > m_max
+    m_k = m_k * ti.select(full, m_max / ti.max(m_mag, TINY), 1.0)
+    torque = ti.select(full, m_k, torque)
     return torque, m_k
