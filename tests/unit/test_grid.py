@@ -214,3 +214,29 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
     for pk, (f, mm) in expect.items():
         assert np.array_equal(after[pk][0], f) and np.array_equal(after[pk][1], mm), pk
     assert len(expect) > 0.3 * len(before) or shift > 1.0  # the test carries many histories
+
+
+def test_long_row_forces_are_hertz_for_every_partner():
+    # a big sphere owns a row of 40 touching partners, more than the force pass lists per block
+    # (ROW_BLOCK = 32): each must get the Hertz force of its own overlap (at rest: no damping,
+    # friction or rolling), F = 4/3 E* sqrt(R*) δ^1.5, and the big one their sum reversed
+    reset()
+    big, small, n = 0.005, 0.001, 40
+    k = np.arange(n) + 0.5  # Fibonacci sphere: neighbours ~3 mm apart, no small–small contact
+    z = 1.0 - 2.0 * k / n
+    phi = np.pi * (1.0 + 5 ** 0.5) * k
+    u = np.c_[np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z]
+    delta = np.linspace(2e-6, 6e-5, n)
+    pos = np.vstack([[0.0, 0.0, 0.0], u * (big + small - delta)[:, None]])
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5, 0.1)], gravity=(0, 0, 0), capacity=n + 1,
+                     skin=0.0005, precision="f64")
+    sim.add_particles(pos, np.r_[big, np.full(n, small)], "m")
+    sim._setup()
+    assert int(np.diff(sim.grid.rows_numpy(1)["start"])[0]) == n  # one row holds all 40
+    f = sim.particles.force.to_numpy()[: n + 1]
+    e_star = MAT.youngs_modulus / (2.0 * (1.0 - MAT.poisson ** 2))
+    r_star = big * small / (big + small)
+    hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star) * delta ** 1.5
+    np.testing.assert_allclose(f[1:], u * hertz[:, None], rtol=1e-9, atol=0)
+    np.testing.assert_allclose(f[0], -(u * hertz[:, None]).sum(0), rtol=0, atol=1e-9 * hertz.max())
+    reset()
