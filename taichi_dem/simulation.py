@@ -491,18 +491,22 @@ class Simulation:
 
     @ti.func
     def _kick_drift_i(self, i, dt):
+        # loads and stores, not `+=`: inside the "threads" kernel's worker loop (not indexed by i)
+        # `+=` on a field compiles to an atomic compare-and-swap per component, which made that
+        # mode's integration 7-18× slower than a serial loop's
         st = self.particles
-        st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
-        st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
-        st.pos[i] += dt * st.vel[i]
+        v = st.vel[i] + 0.5 * dt * st.force[i] / st.mass[i]
+        st.vel[i] = v
+        st.omega[i] = st.omega[i] + 0.5 * dt * st.torque[i] / st.inertia[i]
+        st.pos[i] = st.pos[i] + dt * v
 
     @ti.func
     def _kick_end_i(self, i, dt, t_now):
         """Second half kick, outlet discharge; returns (displacement since the last build now,
         displacement after the next drift), which decide whether to rebuild before it."""
         st = self.particles
-        st.vel[i] += 0.5 * dt * st.force[i] / st.mass[i]
-        st.omega[i] += 0.5 * dt * st.torque[i] / st.inertia[i]
+        st.vel[i] = st.vel[i] + 0.5 * dt * st.force[i] / st.mass[i]  # not `+=`: see _kick_drift_i
+        st.omega[i] = st.omega[i] + 0.5 * dt * st.torque[i] / st.inertia[i]
         for k in range(self.walls.n_slots):
             if st.active[i] == 1 and self.walls.slot_discharges(k, st.pos[i], st.radius[i]) == 1:
                 st.active[i] = 0
