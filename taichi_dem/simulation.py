@@ -97,10 +97,12 @@ class Simulation:
         "parallel" one multi-threaded launch per phase (three a step); "threads" many steps per
         launch on ``threads`` persistent CPU workers that split the particles and meet at spin
         barriers (no thread-pool wake-up per phase, which costs ~0.1 ms a loop on this VM). "auto":
-        serial on the CPU up to 12,000 particles of capacity or with one thread, else parallel.
-        "threads" is opt-in: on this 2-core VM it was the fastest in some runs (bench20k 6.06 vs
-        5.27 M particle-steps/s) and the slowest in others, as a spinning worker stalls whenever
-        the other is descheduled. Every mode sums each particle's forces in the same order (for
+        serial on the CPU up to 12,000 particles of capacity or with one thread; else "threads"
+        on the CPU when there are at least as many usable cores as threads and a probe sees the
+        workers run at once; else "parallel" (the GPU). bench20k on 2 threads: 10.5 M
+        particle-steps/s with "threads", 6.6-6.8 M with "parallel". A spinning worker stalls
+        while the other is descheduled, so "parallel" may be the better choice on a machine
+        shared with other busy processes. Every mode sums each particle's forces in the same order (for
         one chunk count, see ``accumulate``): the particle states are identical (the clock
         ``time`` is summed per step in "parallel" and per launch in the others, so discharge
         times agree to rounding only).
@@ -155,7 +157,13 @@ class Simulation:
         n_threads = int(threads or runtime.pool_threads())
         if execution == "auto":
             on_cpu = runtime.actual_arch() in ("x64", "arm64")
-            execution = "serial" if on_cpu and (capacity <= SERIAL_CAPACITY or n_threads < 2) else "parallel"
+            if on_cpu and (capacity <= SERIAL_CAPACITY or n_threads < 2):
+                execution = "serial"
+            elif (on_cpu and accumulate != "atomic" and n_threads <= runtime.usable_cores()
+                  and runtime.workers_run_together(n_threads)):
+                execution = "threads"
+            else:
+                execution = "parallel"
         elif execution == "threads":
             if runtime.actual_arch() not in ("x64", "arm64"):
                 raise ConfigError(f"execution='threads' is for the CPU backend, not {runtime.actual_arch()}")

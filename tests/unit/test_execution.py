@@ -154,3 +154,21 @@ def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path):
     sim2.run(steps=50)
     np.testing.assert_array_equal(sim2.state()["position"], ref["position"])
     reset()
+
+
+def test_auto_picks_serial_then_threads_then_parallel():
+    from taichi_dem import runtime
+    from taichi_dem.simulation import SERIAL_CAPACITY
+
+    def make(capacity, threads, **kw):
+        reset()
+        return Simulation([BEAD], [Interaction("bead", "bead", 0.5, 0.4)], capacity=capacity, threads=threads, **kw)
+
+    assert make(SERIAL_CAPACITY, 2).execution == "serial"
+    assert make(SERIAL_CAPACITY + 1, 1).execution == "serial"
+    if TWO_CORES and runtime.usable_cores() >= 2:
+        sim = make(SERIAL_CAPACITY + 1, 2)
+        # the probe decides: workers that do not run at once (a loaded machine) fall back to parallel
+        assert sim.execution == ("threads" if runtime.workers_run_together(2) else "parallel")
+        assert make(SERIAL_CAPACITY + 1, 2, accumulate="atomic").execution == "parallel"
+    reset()
