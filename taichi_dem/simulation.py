@@ -36,8 +36,9 @@ DT_SAFETY = 0.2
 DT_LIMIT = 0.5
 #: neighbour lists are rebuilt when a particle would get within this fraction of skin/2
 REBUILD_MARGIN = 1e-3
-#: capacity up to which execution="auto" runs single-threaded multi-step launches
-SERIAL_CAPACITY = 12000
+#: capacity up to which execution="auto" runs single-threaded multi-step launches (a packed box on
+#: 2 threads: "threads" 13.6-14.1 M particle-steps/s at 1,000 particles, serial 7.2-7.5)
+SERIAL_CAPACITY = 1000
 #: iterations of the outer loop per worker in the "threads" kernel: Taichi's CPU range-for hands
 #: out chunks of at most 512 iterations, so iterations G apart always fall in different tasks
 THREAD_STRIDE = 4096
@@ -97,7 +98,7 @@ class Simulation:
         "parallel" one multi-threaded launch per phase (three a step); "threads" many steps per
         launch on ``threads`` persistent CPU workers that split the particles and meet at spin
         barriers (no thread-pool wake-up per phase, which costs ~0.1 ms a loop on this VM). "auto":
-        serial on the CPU up to 12,000 particles of capacity or with one thread; else "threads"
+        serial on the CPU up to 1,000 particles of capacity or with one thread; else "threads"
         on the CPU when there are at least as many usable cores as threads and a probe sees the
         workers run at once; else "parallel" (the GPU). bench20k on 2 threads: 10.5 M
         particle-steps/s with "threads", 6.6-6.8 M with "parallel". A spinning worker stalls
