@@ -64,9 +64,10 @@ class Pool:
             # one spare entry: a loop condition may read one past a row's end
             fb.dense(ti.i, self.cap + 1).place(f)
         self._tree = fb.finalize()
-        # a kernel now: Taichi checks new vector fields at the next compile, and a pool destroyed
-        # before one (a checkpoint's rows replace the first pool at once) left it reading freed memory
-        self.start.fill(0)
+        # Taichi checks new vector fields' shapes at its next materialisation (a compile or a sync):
+        # do it now, while they live; a pool destroyed before one (a checkpoint's rows replace the
+        # first pool at once) left that check reading freed memory (an error or a segfault)
+        ti.sync()
 
     def destroy(self) -> None:
         """Free the arrays (Taichi keeps fields until their tree is destroyed)."""

@@ -99,8 +99,10 @@ class Simulation:
         launch on ``threads`` persistent CPU workers that split the particles and meet at spin
         barriers (no thread-pool wake-up per phase, which costs ~0.1 ms a loop on this VM). "auto":
         serial on the CPU up to 1,000 particles of capacity or with one thread; else "threads"
-        on the CPU when there are at least as many usable cores as threads and a probe sees the
-        workers run at once; else "parallel" (the GPU). bench20k on 2 threads: 10.5 M
+        on the CPU when there are at least as many usable cores as threads, ``accumulate`` is not
+        "atomic" and a probe sees the workers run at once (the probe pins the workers one per core);
+        else "parallel" (the GPU). Measured on a 2-core VM only: on SMT or many-core machines the
+        choice is untested. bench20k on 2 threads: 10.5 M
         particle-steps/s with "threads", 6.6-6.8 M with "parallel". A spinning worker stalls
         while the other is descheduled, so "parallel" may be the better choice on a machine
         shared with other busy processes. Every mode sums each particle's forces in the same order (for

@@ -217,26 +217,36 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
 
 
 def test_long_row_forces_are_hertz_for_every_partner():
-    # a big sphere owns a row of 40 touching partners, more than the force pass lists per block
-    # (ROW_BLOCK = 32): each must get the Hertz force of its own overlap (at rest: no damping,
+    # a big sphere owns a row of 52 partners, more than the force pass lists per block (ROW_BLOCK =
+    # 32): every 4th lies within the skin but does not touch, and carries a history that must be
+    # dropped; each touching one must get the Hertz force of its own overlap (at rest: no damping,
     # friction or rolling), F = 4/3 E* sqrt(R*) δ^1.5, and the big one their sum reversed
     reset()
-    big, small, n = 0.005, 0.001, 40
+    big, small, n = 0.005, 0.001, 52
     k = np.arange(n) + 0.5  # Fibonacci sphere: neighbours ~3 mm apart, no small–small contact
     z = 1.0 - 2.0 * k / n
     phi = np.pi * (1.0 + 5 ** 0.5) * k
     u = np.c_[np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z]
-    delta = np.linspace(2e-6, 6e-5, n)
+    far = np.arange(n) % 4 == 3
+    delta = np.where(far, -2e-4, np.linspace(2e-6, 6e-5, n))  # far ones: a 0.2 mm gap, within the skin
     pos = np.vstack([[0.0, 0.0, 0.0], u * (big + small - delta)[:, None]])
     sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5, 0.1)], gravity=(0, 0, 0), capacity=n + 1,
                      skin=0.0005, precision="f64")
     sim.add_particles(pos, np.r_[big, np.full(n, small)], "m")
     sim._setup()
-    assert int(np.diff(sim.grid.rows_numpy(1)["start"])[0]) == n  # one row holds all 40
+    rows = sim.grid.rows_numpy(1)
+    assert list(rows["key"][: rows["start"][1]]) == list(range(1, n + 1))  # one row holds all 52
+    pool = sim.grid.pool
+    for j in np.nonzero(far)[0]:  # stale springs on the open contacts, across both blocks
+        pool.ft[int(j)] = [1e-4, 2e-4, 0.0]
+        pool.mr[int(j)] = [0.0, 0.0, 3e-7]
+    sim._forces_valid = False
+    sim._setup()  # forces again, zero history increment
     f = sim.particles.force.to_numpy()[: n + 1]
     e_star = MAT.youngs_modulus / (2.0 * (1.0 - MAT.poisson ** 2))
     r_star = big * small / (big + small)
-    hertz = 4.0 / 3.0 * e_star * np.sqrt(r_star) * delta ** 1.5
-    np.testing.assert_allclose(f[1:], u * hertz[:, None], rtol=1e-9, atol=0)
+    hertz = np.where(far, 0.0, 4.0 / 3.0 * e_star * np.sqrt(r_star) * np.clip(delta, 0, None) ** 1.5)
+    np.testing.assert_allclose(f[1:], u * hertz[:, None], rtol=1e-9, atol=1e-12 * hertz.max())
     np.testing.assert_allclose(f[0], -(u * hertz[:, None]).sum(0), rtol=0, atol=1e-9 * hertz.max())
+    assert not pool.ft.to_numpy()[: n][far].any() and not pool.mr.to_numpy()[: n][far].any()
     reset()
