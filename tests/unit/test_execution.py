@@ -36,6 +36,16 @@ def pour(execution: str, n: int = 500, steps: int = 4000, accumulate: str = "aut
     return sim
 
 
+def boxed_sim(seed: int, n: int = 300, **kw):
+    """A fresh runtime, a Simulation of the outlet box, and n particle positions and radii for it."""
+    reset()
+    rng = np.random.default_rng(seed)
+    pos, r, walls = outlet_box(rng, n, 10, 0.005)
+    sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
+                                     Interaction("bead", "steel", 0.5, 0.4, 0.05)], walls=walls, **kw)
+    return sim, pos, r
+
+
 @pytest.fixture(scope="module")
 def serial_run():
     sim = pour("serial")
@@ -101,13 +111,7 @@ def test_checkpoint_taken_right_after_an_addition_resumes_bit_for_bit(tmp_path):
     # survive the checkpoint, and the resumed run must give the straight run's bits (its lists are
     # rebuilt at the load, the straight run's at the next step: the chunks must not depend on it)
     def fresh():
-        reset()
-        rng = np.random.default_rng(5)
-        pos, r, walls = outlet_box(rng, 300, 10, 0.005)
-        sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
-                                         Interaction("bead", "steel", 0.5, 0.4, 0.05)],
-                         walls=walls, capacity=400, precision="f64")
-        return sim, pos, r
+        return boxed_sim(5, capacity=400, precision="f64")
 
     sim, pos, r = fresh()
     sim.add_particles(pos[:250], r[:250], "bead")
@@ -132,13 +136,7 @@ def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path):
     # the shapes of new vector fields at the next compile, which once read the freed pool (an
     # error or a segfault)
     def fresh():
-        reset()
-        rng = np.random.default_rng(3)
-        pos, r, walls = outlet_box(rng, 300, 10, 0.005)
-        sim = Simulation([BEAD, STEEL], [Interaction("bead", "bead", 0.5, 0.4, 0.05),
-                                         Interaction("bead", "steel", 0.5, 0.4, 0.05)],
-                         walls=walls, capacity=300, max_neighbors=1)
-        return sim, pos, r
+        return boxed_sim(3, capacity=300, max_neighbors=1)
 
     sim, pos, r = fresh()
     sim.add_particles(pos, r, "bead")
