@@ -100,13 +100,13 @@ class Simulation:
         barriers (no thread-pool wake-up per phase, which costs ~0.1 ms a loop on this VM). "auto":
         serial on the CPU up to 1,000 particles of capacity or with one thread; else "threads"
         on the CPU when there are at least as many usable cores as threads, ``accumulate`` is not
-        "atomic" and a probe sees the workers run at once (the probe pins the workers one per core);
-        else "parallel" (the GPU). Measured on a 2-core VM only: on SMT or many-core machines the
-        choice is untested. bench20k on 2 threads: 10.5 M
-        particle-steps/s with "threads", 6.6-6.8 M with "parallel". A spinning worker stalls
-        while the other is descheduled, so "parallel" may be the better choice on a machine
-        shared with other busy processes. Every mode sums each particle's forces in the same order (for
-        one chunk count, see ``accumulate``): the particle states are identical (the clock
+        "atomic" and a probe sees the workers run at once (the probe pins the workers one per
+        core); else "parallel" (the GPU). Measured on a 2-core VM only (SMT and many-core machines
+        untested): bench20k on 2 threads gave 10.5 M particle-steps/s with "threads", 6.6-6.8 M
+        with "parallel". A spinning worker stalls while the other is descheduled, so "parallel"
+        may be the better choice on a machine shared with other busy processes. Every mode sums
+        each particle's forces in the same order (for one chunk count, see ``accumulate``): the
+        particle states are identical (the clock
         ``time`` is summed per step in "parallel" and per launch in the others, so discharge
         times agree to rounding only).
     threads : int or None
@@ -183,8 +183,8 @@ class Simulation:
         # (one per pool thread), each swept in slot order by one thread, which adds the partner's
         # share of each pair into the chunk's own accumulator (plain loads and stores: no other
         # thread writes it); a last pass sums a particle's own rows and the chunks' accumulators
-        # in chunk order. The summation order depends on the
-        # chunk count only, so every execution mode gives the same bits for the same count. GPU:
+        # in chunk order. The summation order depends on the chunk count only, so every
+        # execution mode gives the same bits for the same count. GPU:
         # one accumulator with atomic adds (the order is the hardware's).
         if accumulate not in ("auto", "chunks", "atomic"):
             raise ConfigError(f"accumulate must be 'auto', 'chunks' or 'atomic', got {accumulate!r}")
@@ -384,9 +384,9 @@ class Simulation:
         return f, t, p
 
     @ti.func
-    def _pair(self, j, dvec, d2, pi, ri, vi, wi, mi, ii, mat_i, ft_old, mr_old, dt):
-        """Contact of particle i (position, radius, velocity, spin, mass, inertia about the centre +
-        m r² and material, read once per row by the caller) with particle j at centre offset dvec
+    def _pair(self, j, dvec, d2, ri, vi, wi, mi, ii, mat_i, ft_old, mr_old, dt):
+        """Contact of particle i (radius, velocity, spin, mass, inertia about the centre + m r² and
+        material, read once per row by the caller) with particle j at centre offset dvec
         (|dvec|² = d2 < (ri + rj)²): (touching, force on i, torque on i, torque on j, ft_new,
         mr_new); j feels −force. All zero when not touching (rounding, or coincident centres)."""
         st = self.particles
@@ -459,7 +459,7 @@ class Simulation:
                     p = near[c]
                     j = L.key[p]  # once: the history stores below may alias the key for the compiler
                     dvec = st.pos[j] - pi
-                    touching, df2, dm2, dmj, fh, mh = self._pair(j, dvec, dvec.norm_sqr(), pi, ri, vi, wi, mi, ii,
+                    touching, df2, dm2, dmj, fh, mh = self._pair(j, dvec, dvec.norm_sqr(), ri, vi, wi, mi, ii,
                                                                  mat_i, L.ft[p], L.mr[p], dt)
                     L.ft[p] = fh  # zero when the contact is open: history dropped
                     L.mr[p] = mh

@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from taichi_dem import Interaction, Material, Simulation
+from taichi_dem import Interaction, Material, Simulation, neighbors
 from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.runtime import reset
 from tests.conftest import outlet_box
@@ -131,7 +131,7 @@ def test_checkpoint_taken_right_after_an_addition_resumes_bit_for_bit(tmp_path):
     reset()
 
 
-def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path):
+def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path, monkeypatch):
     # the loading run's first pool is replaced (destroyed) before any kernel has run: Taichi checks
     # the shapes of new vector fields at the next compile, which once read the freed pool (an
     # error or a segfault)
@@ -146,9 +146,17 @@ def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path):
     sim.run(steps=50)
     ref = sim.state()
     sim2, _, _ = fresh()
-    cap0 = sim2.grid.pool.cap if sim2.grid is not None else max(64, 300 // 4)
+    caps = []  # the pools the load makes
+    make_pool = neighbors.Pool.__init__
+
+    def record(self, n, cap, fp):
+        caps.append(int(cap))
+        make_pool(self, n, cap, fp)
+
+    monkeypatch.setattr(neighbors.Pool, "__init__", record)
     sim2.load_checkpoint(path)
-    assert sim2.grid.pool.cap > cap0  # the case: the saved rows did not fit the first pool
+    monkeypatch.undo()
+    assert len(caps) == 2 and caps[1] > caps[0]  # the case: the first pool replaced at once
     sim2.run(steps=50)
     np.testing.assert_array_equal(sim2.state()["position"], ref["position"])
     reset()
@@ -169,4 +177,6 @@ def test_auto_picks_serial_then_threads_then_parallel():
         # the probe decides: workers that do not run at once (a loaded machine) fall back to parallel
         assert sim.execution == ("threads" if runtime.workers_run_together(2) else "parallel")
         assert make(SERIAL_CAPACITY + 1, 2, accumulate="atomic").execution == "parallel"
+    # more threads than usable cores: spinning workers would share one, so no "threads"
+    assert make(SERIAL_CAPACITY + 1, runtime.usable_cores() + 1).execution == "parallel"
     reset()
