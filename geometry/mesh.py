@@ -67,7 +67,10 @@ def fluid_mesh(geom: ExchangerGeometry, sections: int = 128, equal_area: bool = 
     m3d = _manifold3d()
     # Work in mm: CrossSection snaps coordinates to a fixed absolute precision (~1e-8 units).
     contours = [1000.0 * c for c in cross_section_contours(geom, sections, equal_area)]
-    section = m3d.CrossSection(contours, m3d.FillRule.Positive)
+    # The Positive fill rule makes the clockwise tube contours holes. manifold3d 4 dropped the
+    # FillRule argument and always fills Positive; 3.x takes it explicitly (its default is the same).
+    fill_rule = getattr(m3d, "FillRule", None)
+    section = m3d.CrossSection(contours) if fill_rule is None else m3d.CrossSection(contours, fill_rule.Positive)
     mesh = section.extrude(1000.0 * geom.depth).to_mesh64()
     uvw = np.asarray(mesh.vert_properties, dtype=float)[:, :3] / 1000.0
     # Local (u, v, w) = (x, z, extrusion). (u, v, w) -> (u, D - w, v) is a proper rotation plus a shift,
