@@ -35,7 +35,8 @@ Example (every key optional; these are the defaults)::
     sensor_interval_s = 0.05
     frame_interval_s = 0.1      # 0: no frames / GIF
     vtk_interval_s = 0.0        # 0: no ParaView snapshots
-    checkpoint_interval_s = 0.0 # 0: checkpoint only at the end
+    checkpoint_interval_s = 0.0 # 0: checkpoint only at the end (> 0 also keeps fill.npz, the settled fill)
+    track_interval_s = 0.0      # > 0: record the glass-wall layer's particles (tracks.bin) this often
 """
 
 import dataclasses
@@ -165,10 +166,11 @@ class OutputSection:
     save_pngs: bool = False
     vtk_interval_s: float = 0.0
     checkpoint_interval_s: float = 0.0
+    track_interval_s: float = 0.0
 
     def __post_init__(self):
         _check(self.sensor_interval_s > 0, f"output.sensor_interval_s must be > 0 s, got {self.sensor_interval_s}")
-        for k in ("frame_interval_s", "vtk_interval_s", "checkpoint_interval_s"):
+        for k in ("frame_interval_s", "vtk_interval_s", "checkpoint_interval_s", "track_interval_s"):
             _check(getattr(self, k) >= 0, f"output.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.color_by in ("band", "speed"), f"output.color_by must be 'band' or 'speed', got {self.color_by!r}")
         _check(self.frame_height_px >= 32, f"output.frame_height_px must be >= 32, got {self.frame_height_px}")

@@ -5,13 +5,16 @@ Outputs in the run directory:
 ``config.toml`` (resolved), ``timeseries.csv`` (one row per sensor interval, flushed as
 written), ``summary.json`` (status, steady-state means ± standard errors, packing fraction,
 residence times, timings, version, seed), ``flow.gif`` (+ ``frames/`` if asked),
-``vtk/*.vtu`` (optional), ``checkpoint.npz`` (end state; resumable).
+``vtk/*.vtu`` (optional), ``checkpoint.npz`` (end state; resumable), ``fill.npz`` (the settled
+fill at the opening, when checkpoints are asked for: candidates that cannot change the fill start
+from it), ``tracks.bin`` (glass-layer positions with persistent ids, when tracks are asked for).
 """
 
 import copy
 import csv
 import json
 import math
+import shutil
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +25,7 @@ import geometry as geo
 from taichi_dem import __version__
 from taichi_dem.config import RunConfig, to_toml
 from taichi_dem.errors import ConfigError, SimulationError
-from taichi_dem.sensors import AreaBox, area_velocities, batch_mean, mser_truncation
+from taichi_dem.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
 
 BAND_COUNT = 4
 SPEED_SCALE_MM_S = 50.0  # fixed colour scale of speed frames, so frames of a GIF compare
@@ -80,6 +83,8 @@ class RunState:
     t_insert: np.ndarray | None = None
     generation: np.ndarray | None = None
     recycled: np.ndarray | None = None
+    uid: np.ndarray | None = None  # persistent particle id per slot (follows sorts; new id on insertion)
+    next_uid: int = 0
     pending: int = 0
     discharged_mass: float = 0.0
     discharged_count: int = 0
@@ -140,6 +145,11 @@ class ExchangerRun:
         self.st.t_insert = np.zeros(self.capacity)
         self.st.generation = np.zeros(self.capacity, np.int64)
         self.st.recycled = np.zeros(self.capacity, bool)
+        self.st.uid = np.full(self.capacity, -1, np.int64)
+        self.tracks = None
+        if cfg.output.track_interval_s > 0:
+            # centres within 1.5 diameters of the glass: the glass layer and the one behind it
+            self.tracks = TrackRecorder(self.out / "tracks.bin", band=3.0 * self.r_max)
         self.rows: list[dict] = []
         self.timings = {"fill_s": 0.0, "discharge_s": 0.0, "output_s": 0.0}
         self.sorts = 0  # sorts by cell so far, the last at sim time t_sorted
@@ -228,6 +238,8 @@ class ExchangerRun:
         self.st.t_insert[idx] = self.sim.time
         self.st.generation[idx] += 1
         self.st.recycled[idx] = recycled
+        self.st.uid[idx] = np.arange(self.st.next_uid, self.st.next_uid + len(idx))
+        self.st.next_uid += len(idx)
         return idx
 
     def _insert_top(self, n, velocity=0.0, recycled=False) -> int:
@@ -327,6 +339,8 @@ class ExchangerRun:
             cands.append(self._next_multiple(t, o.checkpoint_interval_s))
         if self.st.phase == "discharge":
             cands.append(self._next_multiple(t, self.cfg.run.recycle_interval_s))
+            if o.track_interval_s > 0:
+                cands.append(self._next_multiple(t, o.track_interval_s))
         if self.cfg.run.sort_interval_s > 0:
             cands.append(self._next_multiple(t, self.cfg.run.sort_interval_s))
         return min(cands)
@@ -359,6 +373,10 @@ class ExchangerRun:
             self._frame()
         if self._due(t, o.vtk_interval_s, dt):
             self._vtk()
+        if self.st.phase == "discharge" and self._due(t, o.track_interval_s, dt):
+            s = self.sim.state()
+            a = s["active"]
+            self.tracks.record(t, self.st.uid[a], s["position"][a], s["radius"][a])
         if self._due(t, o.checkpoint_interval_s, dt):
             self.checkpoint()
         self.timings["output_s"] += _time.perf_counter() - t0
@@ -392,6 +410,7 @@ class ExchangerRun:
         perm = self.sim.sort_by_cell()
         st = self.st
         st.t_insert, st.generation, st.recycled = st.t_insert[perm], st.generation[perm], st.recycled[perm]
+        st.uid = st.uid[perm]
         if self._prev is not None:
             t_prev, pos_prev, gen_prev, act_prev = self._prev
             self._prev = (t_prev, pos_prev[perm], gen_prev[perm], act_prev[perm])
@@ -519,6 +538,8 @@ class ExchangerRun:
                 self.st.t_open = self.sim.time
                 self.st.last_discharge_t = self.sim.time
                 self.st.phase = "discharge"
+                if self.cfg.output.checkpoint_interval_s > 0:
+                    shutil.copyfile(self.checkpoint(), self.out / "fill.npz")
             if self.status == "running":
                 self._advance_phase(max(0.0, self.st.t_open + self.cfg.run.discharge_s - self.sim.time), "discharge")
             if self.status == "running":
@@ -628,9 +649,10 @@ class ExchangerRun:
         st = self.st
         scalars = {"phase": st.phase, "t_open": st.t_open, "pending": st.pending,
                    "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
-                   "last_discharge_t": st.last_discharge_t, "rng": self.rng.bit_generator.state,
+                   "last_discharge_t": st.last_discharge_t, "next_uid": st.next_uid,
+                   "rng": self.rng.bit_generator.state,
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings}
-        return {"t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled,
+        return {"t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled, "uid": st.uid,
                 "residence": np.array(st.residence), "residence_recycled": np.array(st.residence_recycled),
                 "host_json": np.array(json.dumps(scalars, default=_json_default))}
 
@@ -651,6 +673,12 @@ class ExchangerRun:
         st.t_insert, st.generation, st.recycled = x["t_insert"], x["generation"], x["recycled"].astype(bool)
         st.residence, st.residence_recycled = x["residence"].tolist(), x["residence_recycled"].tolist()
         h = json.loads(str(x["host_json"]))
+        if "uid" in x:
+            st.uid, st.next_uid = x["uid"], h["next_uid"]
+        else:  # a checkpoint written before ids were kept: number the slots
+            st.uid, st.next_uid = np.arange(len(st.t_insert), dtype=np.int64), len(st.t_insert)
+        if self.tracks is not None:
+            self.tracks.truncate(self.sim.time)
         st.phase, st.t_open, st.pending = h["phase"], h["t_open"], h["pending"]
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]

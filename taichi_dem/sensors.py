@@ -79,3 +79,54 @@ def packing_fraction(pos, radius, region_volume, inside_region) -> float:
     """Solid fraction from centre counting: Σ V_p of centres in the region / region volume."""
     sel = inside_region(pos)
     return float(np.sum(4.0 / 3.0 * np.pi * radius[sel] ** 3) / region_volume)
+
+
+#: one record per particle and sample of a :class:`TrackRecorder` (SI: seconds, metres)
+TRACK_DTYPE = np.dtype([("t_s", "<f8"), ("uid", "<i8"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "<f4")])
+
+
+class TrackRecorder:
+    """Positions of the particles near the glass front wall, with persistent ids, over time.
+
+    What the camera films: each sample appends one :data:`TRACK_DTYPE` record per active
+    particle whose centre lies within ``band`` of the front wall (y < band) to a binary file, so
+    a stopped run keeps what it recorded. Which records form the glass layer, and where a track
+    starts and ends, is for the track operator to decide (``sweeps.studies.tracks``); the band
+    only bounds the file size (about 30 bytes per particle and sample).
+
+    Parameters
+    ----------
+    path : path
+        The file (created, or appended to).
+    band : float
+        Distance from the front wall [m] within which centres are recorded.
+    """
+
+    def __init__(self, path, band: float):
+        if band <= 0:
+            raise ValueError(f"track band must be > 0 m, got {band}")
+        self.path = path
+        self.band = float(band)
+
+    def record(self, t: float, uid, pos, radius) -> int:
+        """Append the records of one sample; returns how many were written."""
+        sel = pos[:, 1] < self.band
+        rec = np.empty(int(sel.sum()), TRACK_DTYPE)
+        rec["t_s"], rec["uid"] = t, uid[sel]
+        rec["x"], rec["y"], rec["z"], rec["r"] = pos[sel, 0], pos[sel, 1], pos[sel, 2], radius[sel]
+        with open(self.path, "ab") as fh:
+            rec.tofile(fh)
+        return len(rec)
+
+    def truncate(self, t_max: float) -> None:
+        """Drop the records after ``t_max`` (a resumed run re-records from its checkpoint)."""
+        try:
+            rec = read_tracks(self.path)
+        except FileNotFoundError:
+            return
+        rec[rec["t_s"] <= t_max + 1e-9].tofile(self.path)
+
+
+def read_tracks(path) -> np.ndarray:
+    """The records a :class:`TrackRecorder` wrote, as a structured array of :data:`TRACK_DTYPE`."""
+    return np.fromfile(path, dtype=TRACK_DTYPE)

@@ -151,3 +151,33 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert {"velocity", "radius", "tag"} <= set(m.point_data) and len(m.points) > 300
     frames = iio.imread(tmp_path / "p" / "flow.gif", index=None)
     assert frames.shape[0] >= 4
+
+
+def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
+    from taichi_dem import runtime
+    from taichi_dem.sensors import read_tracks
+
+    def cfg(discharge_s):
+        return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05).replace(
+            output={"frame_interval_s": 0.0, "track_interval_s": 0.02, "checkpoint_interval_s": 0.1})
+
+    run_exchanger(cfg(0.3), tmp_path / "straight")
+    rec = read_tracks(tmp_path / "straight" / "tracks.bin")
+    times = np.unique(rec["t_s"])
+    assert len(times) == 15 and (tmp_path / "straight" / "fill.npz").exists()
+    assert np.all(rec["y"] < 3 * 2e-3)
+    # ids are unique within a sample, and an id moves by far less than a diameter per 0.02 s
+    # although the slots were renumbered by 6 sorts in the discharge: the id follows the particle
+    for t0, t1 in zip(times, times[1:], strict=False):
+        a, b = rec[rec["t_s"] == t0], rec[rec["t_s"] == t1]
+        assert len(np.unique(a["uid"])) == len(a)
+        common, ia, ib = np.intersect1d(a["uid"], b["uid"], return_indices=True)
+        assert len(common) > 0.8 * len(a)
+        step = np.hypot(a["x"][ia] - b["x"][ib], a["z"][ia] - b["z"][ib])
+        assert step.max() < 2e-3
+    runtime.reset()
+    run_exchanger(cfg(0.15), tmp_path / "split")
+    runtime.reset()
+    ExchangerRun(cfg(0.3), tmp_path / "split").execute(resume=True)
+    again = read_tracks(tmp_path / "split" / "tracks.bin")
+    np.testing.assert_array_equal(again, rec)

@@ -1,0 +1,1 @@
+"""Studies against measured data: the track operator and the seed study."""

@@ -1,0 +1,229 @@
+"""The seed study end to end: calibrate on the material tests, predict the rig, compare with the data.
+
+Steps (each a function; ``python -m sweeps.studies.seed_study <step>`` runs one and writes JSON):
+
+1. ``materials``: the roll test gives the rolling resistance on steel by the rigid-body V-groove theory
+   (:func:`sweeps.experiments.mu_r_from_rolling_time`), checked by the DEM roll; the bar angle's ±0.1°
+   and the stopwatch's ±0.3 s are propagated. The repose pot (a steel cylinder, diameter ASSUMED 120 mm =
+   30 d, :func:`sweeps.experiments.run_repose`) is run over particle–particle friction to find the μs
+   that gives 15°; the beaker (:func:`sweeps.experiments.run_beaker`) checks the packing. Nothing is tuned
+   on the discharge here.
+2. ``rig``: the full-scale runs' summaries (means over realisations, their spread) and the camera
+   operator on their glass-layer tracks (:mod:`sweeps.studies.tracks`) against Table 1 and Table 3.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import geometry as geo
+from sweeps.data import load_measurements
+from sweeps.experiments import EXPERIMENTS, mu_r_from_rolling_time
+from sweeps.studies.tracks import (
+    TapeGap,
+    direct_transits,
+    displacement_pool,
+    glass_layer,
+    sample_times,
+    stitched_transits,
+    summarise,
+)
+from taichi_dem.sensors import read_tracks
+
+AREAS = ("a", "b", "c", "d")
+
+#: the particle pairs a rolling resistance from the roll test is given to (the code's EPSD law takes
+#: M_max = μr R* F_n with R* the pair's effective radius, as LIGGGHTS; the roll test sets it on steel)
+PAIRS = ("particle_particle", "particle_steel", "particle_glass")
+
+
+def model_with(mu_r: float, mu_s_pp: float | None = None) -> dict:
+    """The paper's parameter set with μr on every pair and, optionally, particle–particle friction."""
+    m = {p: {"rolling_friction": float(mu_r)} for p in PAIRS}
+    if mu_s_pp is not None:
+        m["particle_particle"]["friction"] = float(mu_s_pp)
+    return m
+
+
+def roll_calibration(mset=None, dem_check: bool = True) -> dict:
+    """μr on steel from the roll test, with the angle and time uncertainties propagated.
+
+    σ(μr)² = (∂μr/∂θ σθ)² + (∂μr/∂t σt)², derivatives by central differences of the exact inverse.
+    The DEM check rolls the sphere with the fitted μr (``size="small"``: 0.1 m, extrapolated with the
+    fitted constant acceleration, exact for the rigid-body theory).
+    """
+    mset = mset or load_measurements("seed_experiment")
+    o = mset["rolling_time"]
+    t, st = o.value, o.uncertainty
+    length = float(o.setup["bar_length_mm"]) * 1e-3
+    th = math.radians(float(o.setup["angle_deg"]))
+    sth = math.radians(float(o.setup["angle_uncertainty_deg"]))
+    flange = math.radians(float(o.setup.get("flange_angle_deg", 90.0)))
+
+    def mu(t_, th_):
+        return mu_r_from_rolling_time(t_, length, th_, flange)
+
+    m0 = mu(t, th)
+    d_th = 0.5 * (mu(t, th + sth) - mu(t, th - sth))
+    d_t = 0.5 * (mu(t + st, th) - mu(t - st, th))
+    out = {"mu_r": m0, "sigma_from_angle": abs(d_th), "sigma_from_time": abs(d_t),
+           "sigma": math.hypot(d_th, d_t), "paper_mu_R": 2 * length / t**2 / (2 * 9.81 * math.cos(th)),
+           "stopping_limit": math.tan(th) * math.cos(0.5 * (math.pi - flange))}
+    if dem_check:
+        t0 = time.perf_counter()
+        setup = {**mset.apparatus(), **dict(o.setup)}
+        res = EXPERIMENTS["rolling"](model_with(m0), setup, size="small")
+        out["dem_rolling_time_s"] = res["rolling_time"]
+        out["dem_wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def repose_scan(mu_s_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print) -> dict:
+    """Repose angle in the pot for each particle–particle friction; the μs that gives the measured angle.
+
+    Every run: the pot of :func:`sweeps.experiments.run_repose` (steel, diameter 30 d unless the set gives
+    one), μr on every pair, the other parameters the paper's. The μs at the measured angle is interpolated
+    linearly between the two bracketing runs (NaN if none brackets it); its σ is the measured angle's σ
+    through the local slope.
+    """
+    mset = mset or load_measurements("seed_experiment")
+    o = mset["repose_angle"]
+    setup = {**mset.apparatus(), **dict(o.setup)}
+    rows = []
+    for mu_s in mu_s_values:
+        t0 = time.perf_counter()
+        a = EXPERIMENTS["repose"](model_with(mu_r, mu_s), setup, size=size, seed=seed)["repose_angle"]
+        rows.append({"mu_s_pp": float(mu_s), "repose_deg": math.degrees(a), "wall_s": time.perf_counter() - t0})
+        log(f"repose: mu_s_pp {mu_s:.3f} -> {rows[-1]['repose_deg']:.2f} deg ({rows[-1]['wall_s']:.0f} s)")
+    rows.sort(key=lambda r: r["mu_s_pp"])
+    target, sig = o.value, o.uncertainty
+    fit = {"mu_s_pp": math.nan, "sigma": math.nan}
+    for lo, hi in zip(rows, rows[1:], strict=False):
+        a0, a1 = lo["repose_deg"], hi["repose_deg"]
+        if min(a0, a1) <= target <= max(a0, a1) and a1 != a0:
+            slope = (a1 - a0) / (hi["mu_s_pp"] - lo["mu_s_pp"])
+            fit = {"mu_s_pp": lo["mu_s_pp"] + (target - a0) / slope, "sigma": abs(sig / slope)}
+            break
+    return {"size": size, "mu_r": mu_r, "measured_deg": target, "sigma_deg": sig, "runs": rows, "fit": fit,
+            "pot": "steel cylinder on a steel floor, diameter 30 d = 120 mm (ASSUMED: the study gives none)"}
+
+
+def beaker_check(model: dict, mset=None, size: str = "full", seed: int = 0) -> dict:
+    """Bulk density of the virtual beaker against the measured 2191.4 ± 21.9 kg/m³."""
+    mset = mset or load_measurements("seed_experiment")
+    o = mset["bulk_density"]
+    setup = {**mset.apparatus(), **dict(o.setup)}
+    t0 = time.perf_counter()
+    res = EXPERIMENTS["beaker"](model, setup, size=size, seed=seed)
+    rho = res["bulk_density"]
+    return {"size": size, "bulk_density": rho, "packing_fraction": rho / float(mset.particles["density"]),
+            "measured": o.value, "sigma": o.uncertainty, "z": (rho - o.value) / o.uncertainty,
+            "wall_s": time.perf_counter() - t0}
+
+
+def tape_gaps(mset, g) -> dict[str, TapeGap]:
+    """Table 3's tape positions, each in the x-window of its named gap (tube surface to tube or wall)."""
+    boxes = geo.velocity_areas(g)
+    out = {}
+    for a in AREAS:
+        raw = mset[f"v_{a}_wall"].raw
+        out[a] = TapeGap(a, float(raw["L1_mm"]) * 1e-3, float(raw["L2_mm"]) * 1e-3, boxes[a].x0, boxes[a].x1)
+    return out
+
+
+def run_tracks(run_dir, mset=None, lag_s: float = 0.25, n_tracks: int = 400, seed: int = 0,
+               n_paths: int = 6) -> dict:
+    """The camera operator on one run's glass-layer tracks, over its steady window.
+
+    For every Table 3 gap: the direct tracks (L1 to L2 inside the recording), the stitched tracks
+    (displacements over ``lag_s`` drawn per 4 mm cell) and, as a check of the stitching where both exist,
+    direct and stitched tracks over a short tape distance from the same L1 (a third of what the box
+    velocity covers in the recorded window).
+    """
+    run_dir = Path(run_dir)
+    mset = mset or load_measurements("seed_experiment")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    cfg_geom = summary["geometry"]["name"]
+    g = geo.load_exchanger(cfg_geom)
+    if abs(summary["geometry"]["outlet_width_mm"] - g.outlet_width * 1e3) > 1e-9:
+        g = g.with_outlet_width(summary["geometry"]["outlet_width_mm"] * 1e-3)
+    t_from = summary["steady"]["start_s"] if summary["steady"].get("detected") else summary["discharge"]["opened_at_s"]
+    rec = read_tracks(run_dir / "tracks.bin")
+    rec = glass_layer(rec[rec["t_s"] >= t_from - 1e-9])
+    times = sample_times(rec)
+    if len(times) < 3:
+        raise ValueError(f"{run_dir}: only {len(times)} track samples in the steady window")
+    dt = float(np.median(np.diff(times)))
+    lag = max(1, int(round(lag_s / dt)))
+    pool = displacement_pool(rec, lag=lag)
+    window = float(times[-1] - times[0])
+    out = {"run": str(run_dir), "t_from_s": float(t_from), "window_s": window, "samples": int(len(times)),
+           "lag_s": lag * dt, "pool": len(pool), "gaps": {}}
+    box = summary["steady"].get("area_velocity_mm_s", {})
+    for a, gap in tape_gaps(mset, g).items():
+        direct = direct_transits(rec, gap, g.height)
+        st, paths = stitched_transits(pool, gap, g.height, n_tracks=n_tracks, seed=seed, return_paths=n_paths)
+        v_box = box.get(a, {}).get("wall", {}).get("mean", float("nan"))
+        dl = max(4e-3, v_box * 1e-3 * window / 3) if math.isfinite(v_box) else 4e-3
+        short = TapeGap(a, gap.L1, gap.L1 + dl, gap.x0, gap.x1)
+        sd, ss = direct_transits(rec, short, g.height), stitched_transits(pool, short, g.height, n_tracks, seed)
+        out["gaps"][a] = {
+            "L1_mm": gap.L1 * 1e3, "L2_mm": gap.L2 * 1e3, "x_mm": [gap.x0 * 1e3, gap.x1 * 1e3],
+            "direct": summarise(direct, gap), "stitched": summarise(st, gap),
+            "box_wall_mm_s": v_box, "box_bulk_mm_s": box.get(a, {}).get("bulk", {}).get("mean", float("nan")),
+            "short_check": {"dL_mm": dl * 1e3, "direct": summarise(sd, short), "stitched": summarise(ss, short)},
+            "paths_mm": [np.round(1e3 * p[:, 1:], 2).tolist() for p in paths],
+        }
+    return out
+
+
+def realisations(values) -> dict:
+    """Mean over realisations and their sample standard deviation (NaN for one)."""
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
+    if len(v) == 0:
+        return {"mean": float("nan"), "sd": float("nan"), "n": 0}
+    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else float("nan"), "n": int(len(v))}
+
+
+def _write(obj, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2))
+
+
+def main(argv=None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        raise SystemExit("usage: python -m sweeps.studies.seed_study materials OUT_DIR [full|small]\n"
+                         "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...")
+    step, out = argv[0], Path(argv[1])
+    if step == "materials":
+        size = argv[2] if len(argv) > 2 else "full"
+        roll = roll_calibration()
+        res = {"roll": roll}
+        _write(res, out / f"materials_{size}.json")
+        print(json.dumps(roll, indent=2))
+        res["repose"] = repose_scan([0.268, 0.15, 0.08], roll["mu_r"], size=size)
+        _write(res, out / f"materials_{size}.json")
+        mu_s = res["repose"]["fit"]["mu_s_pp"]
+        res["beaker"] = {"paper": beaker_check(model_with(0.001), size=size),
+                         "calibrated": beaker_check(model_with(roll["mu_r"], mu_s if math.isfinite(mu_s) else None),
+                                                    size=size)}
+        _write(res, out / f"materials_{size}.json")
+    elif step == "tracks":
+        for run in argv[2:]:
+            res = run_tracks(run)
+            _write(res, out / f"tracks_{Path(run).name}.json")
+            for a, r in res["gaps"].items():
+                print(a, r["direct"], r["stitched"], r["box_wall_mm_s"])
+    else:
+        raise SystemExit(f"unknown step {step!r}")
+
+
+if __name__ == "__main__":
+    main()
