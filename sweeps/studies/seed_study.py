@@ -165,6 +165,7 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.25, n_tracks: int = 400, see
     window = float(times[-1] - times[0])
     out = {"run": str(run_dir), "t_from_s": float(t_from), "window_s": window, "samples": int(len(times)),
            "lag_s": lag * dt, "pool": len(pool), "gaps": {}}
+    out["field"] = velocity_field(pool, g)
     box = summary["steady"].get("area_velocity_mm_s", {})
     for a, gap in tape_gaps(mset, g).items():
         direct = direct_transits(rec, gap, g.height)
@@ -181,6 +182,20 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.25, n_tracks: int = 400, see
             "paths_mm": [np.round(1e3 * p[:, 1:], 2).tolist() for p in paths],
         }
     return out
+
+
+def velocity_field(pool, g, cell: float = 5e-3) -> dict:
+    """Mean downward glass-layer velocity [mm/s] per x–z cell from the pool's displacements (NaN: empty)."""
+    nx, nz = int(math.ceil(g.width / cell)), int(math.ceil(g.height / cell))
+    ix = np.clip((pool.x / cell).astype(int), 0, nx - 1)
+    iz = np.clip((pool.z / cell).astype(int), 0, nz - 1)
+    k = ix * nz + iz
+    n = np.bincount(k, minlength=nx * nz)
+    v = np.bincount(k, weights=-1e3 * pool.dz / pool.dt, minlength=nx * nz)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(n >= 3, v / np.maximum(n, 1), np.nan).reshape(nx, nz)
+    return {"cell_mm": cell * 1e3, "z0_mm": 0.0, "z1_mm": nz * cell * 1e3,
+            "v_mm_s": [[None if not math.isfinite(x) else round(float(x), 3) for x in col] for col in f]}
 
 
 def realisations(values) -> dict:
@@ -200,7 +215,8 @@ def main(argv=None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
         raise SystemExit("usage: python -m sweeps.studies.seed_study materials OUT_DIR [full|small]\n"
-                         "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...")
+                         "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...\n"
+                         "       python -m sweeps.studies.seed_study report FIG_DIR [ASSET_DIR]")
     step, out = argv[0], Path(argv[1])
     if step == "materials":
         size = argv[2] if len(argv) > 2 else "full"
@@ -221,6 +237,12 @@ def main(argv=None) -> None:
             _write(res, out / f"tracks_{Path(run).name}.json")
             for a, r in res["gaps"].items():
                 print(a, r["direct"], r["stitched"], r["box_wall_mm_s"])
+    elif step == "report":
+        from sweeps.studies import seed_report as rep
+
+        assets = Path(argv[2]) if len(argv) > 2 else Path("assets/seed_study")
+        res = rep.build(assets, out)
+        print(res["table_md"])
     else:
         raise SystemExit(f"unknown step {step!r}")
 
