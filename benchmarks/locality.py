@@ -65,8 +65,8 @@ def _passes(sim) -> dict:
 
 
 def _run(checkpoint, preset, order):
-    from taichi_dem.config import load_config
-    from taichi_dem.exchanger import ExchangerRun
+    from sweeps.config import load_config
+    from sweeps.run import ExchangerRun
 
     d = np.load(checkpoint)
     cap = d["p_pos"].shape[0]

@@ -3,7 +3,7 @@
 Everything in the deck is derived from tdem's own objects, so the case is the same by construction:
 
 * geometry: ``geometry.load_exchanger(preset)`` and the wall list of ``geometry.wall_specs``;
-* materials and contact coefficients: ``taichi_dem.config.RunConfig`` (defaults, or a given config),
+* materials and contact coefficients: ``sweeps.config.RunConfig`` (defaults, or a given config),
   moduli × ``model.stiffness_scale``;
 * time step: ``DT_SAFETY`` (0.2) × ``taichi_dem.materials.rayleigh_time_step`` of the particle;
 * fill: the same jittered simple-cubic lattice as ``ExchangerRun.lattice_points`` (same seed, same
@@ -53,8 +53,8 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
-from taichi_dem.config import RunConfig
-from taichi_dem.exchanger import FreeSpace
+from sweeps.config import RunConfig
+from sweeps.run import FreeSpace
 from taichi_dem.materials import Material, rayleigh_time_step
 
 #: tdem's time-step safety factor (taichi_dem.simulation.DT_SAFETY; kept here to avoid importing Taichi)

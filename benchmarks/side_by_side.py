@@ -13,7 +13,7 @@
    recycle chunks), in particle-steps per second.
 3. Mass flow, both codes the same way: the mass that has crossed 2 r below the slot plane per second
    in steady state. LIGGGHTS records the counted mass every 0.01 s; the interval flows get tdem's own
-   estimator (``taichi_dem.sensors``: MSER-5 warm-up truncation, then the mean with a batch-means
+   estimator (``sweeps.sensors``: MSER-5 warm-up truncation, then the mean with a batch-means
    standard error). Agreement criterion: |Q_tdem - Q_liggghts| < 2 sqrt(σ_tdem² + σ_liggghts²)
    + 5 % of their mean.
 4. Prints a table and the ratios tdem/LIGGGHTS (particle-steps/s) at each core count; writes
@@ -42,12 +42,12 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from benchmarks.make_liggghts_deck import PROCESSORS, make_deck  # noqa: E402
-from taichi_dem.sensors import batch_mean, mser_truncation  # noqa: E402
+from sweeps.sensors import batch_mean, mser_truncation  # noqa: E402
 
 CASES = {"20k": "bench20k", "full": "seed"}
-#: tdem bench's fixed seed (taichi_dem.bench.BENCH_SEED), so both start from the same lattice
+#: tdem bench's fixed seed (sweeps.bench.BENCH_SEED), so both start from the same lattice
 try:
-    from taichi_dem.bench import BENCH_SEED
+    from sweeps.bench import BENCH_SEED
 except ImportError:  # pragma: no cover - older tdem without the bench module
     BENCH_SEED = 12345
 INSTALL_HINT = ("liggghts was not found on the PATH. Install LIGGGHTS 3.8 (Debian/Ubuntu package) with\n"
@@ -239,7 +239,7 @@ def main(argv=None) -> int:
     if not a.skip_liggghts:
         deck_dir = a.deck_dir or HERE / "liggghts" / preset
         from benchmarks.make_liggghts_deck import tdem_time_step
-        from taichi_dem.config import RunConfig
+        from sweeps.config import RunConfig
 
         dt = tdem_time_step(RunConfig())
 

@@ -28,7 +28,7 @@ from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.materials import Interaction, Material, PairTable, rayleigh_time_step
 from taichi_dem.neighbors import WALL_KEY, NeighborGrid
 from taichi_dem.state import ParticleState
-from taichi_dem.wallset import WallSet
+from taichi_dem.walls.wallset import WallSet
 
 #: default time step as a fraction of the Rayleigh time (DEM practice: 0.1–0.3)
 DT_SAFETY = 0.2
@@ -679,7 +679,7 @@ class Simulation:
 
     @ti.kernel
     def _profile_part(self, n: ti.i32, L: ti.template(), dt: float, part: ti.template()):
-        # Benchmark only: one phase of a step on its own, to time it (see taichi_dem.bench).
+        # Benchmark only: one phase of a step on its own, to time it (see sweeps.bench).
         st = self.particles
         for i in range(n):
             if st.active[i] == 1:

@@ -4,7 +4,7 @@ import json
 
 from typer.testing import CliRunner
 
-from taichi_dem.cli import app
+from sweeps.cli import app
 
 KEYS = {"case", "particles", "steps", "particle_steps_per_s", "ms_per_step", "bytes_per_particle", "arch",
         "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps",

@@ -7,7 +7,7 @@ import imageio.v3 as iio
 import pytest
 from typer.testing import CliRunner
 
-from taichi_dem.cli import app
+from sweeps.cli import app
 
 runner = CliRunner()
 SHORT = ["--settle", "0.15", "--duration", "0.35", "--quiet"]

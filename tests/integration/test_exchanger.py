@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from taichi_dem.config import load_config
-from taichi_dem.exchanger import ExchangerRun, run_exchanger
+from sweeps.config import load_config
+from sweeps.run import ExchangerRun, run_exchanger
 
 #: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
 #: standard errors of the two short runs) when the stiffness is quadrupled.

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sweeps.experiments import (
+from sweeps.studies.experiments import (
     EXPERIMENTS,
     mu_r_from_rolling_time,
     run_beaker,

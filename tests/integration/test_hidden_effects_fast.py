@@ -2,7 +2,7 @@
 
 Each test switches one effect on inside the test, predicts the observables with the simulator, adds
 Gaussian noise at the stated uncertainties and hands only that measurement set (plus the baseline model)
-to :func:`sweeps.diagnose.diagnose`, which tries EVERY candidate of its registry. Required:
+to :func:`sweeps.studies.diagnose.diagnose`, which tries EVERY candidate of its registry. Required:
 the named cause is the hidden effect, its held-out error goes down and the overall RMS z goes down; the
 control (no effect) needs no cause.
 
@@ -34,9 +34,9 @@ import copy
 import numpy as np
 import pytest
 
-from sweeps.calibrate import apply
-from sweeps.diagnose import diagnose
-from sweeps.validate import EvalCache, validate
+from sweeps.studies.calibrate import apply
+from sweeps.studies.diagnose import diagnose
+from sweeps.studies.validate import EvalCache, validate
 
 BASE: dict = {}  # baseline model: ModelConfig defaults (μs 0.268, μr 0.001, no cohesion, monosized)
 # The data and the diagnosis use the same fill seed. Two fills of the 2,400-particle mini rig differ by more

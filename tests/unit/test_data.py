@@ -8,7 +8,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from sweeps.data import DATA_DIR, EXPERIMENT_NAMES, DataError, load_measurements, measurement_set_from_dict
+from sweeps.studies.data import DATA_DIR, EXPERIMENT_NAMES, DataError, load_measurements, measurement_set_from_dict
 
 
 def raw(name="seed_experiment"):
@@ -30,7 +30,7 @@ def test_shipped_sets_load():
 
 
 def test_experiment_names_match_registry():
-    from sweeps.experiments import EXPERIMENTS
+    from sweeps.studies.experiments import EXPERIMENTS
 
     assert tuple(EXPERIMENTS) == EXPERIMENT_NAMES
 

@@ -1,4 +1,4 @@
-"""Scoring logic of sweeps.diagnose with fake (linear) experiments: no DEM, runs in about a second.
+"""Scoring logic of sweeps.studies.diagnose with fake (linear) experiments: no DEM, runs in about a second.
 
 The fake experiments respond linearly to the candidate parameters (rolling: the acceleration, so 1/t², is
 linear in μr as in the V-groove theory), so the true cause is known.
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from sweeps.calibrate import calibrate
-from sweeps.diagnose import CANDIDATES, Candidate, diagnose
-from sweeps.validate import EvalCache, validate
+from sweeps.studies.calibrate import calibrate
+from sweeps.studies.diagnose import CANDIDATES, Candidate, diagnose
+from sweeps.studies.validate import EvalCache, validate
 
 
 def _knobs(model, setup):
@@ -61,7 +61,7 @@ OBS = [_obs("mass_flow", "mass_flow", "kg/s", "discharge", {}),
 
 def synthetic(model=None, knobs=None, rel_sigma=0.01, seed=1):
     """A measurement-set dict generated from the fake experiments, with Gaussian noise at the stated σ."""
-    from sweeps.calibrate import apply
+    from sweeps.studies.calibrate import apply
 
     d = {"set": {"name": "synthetic"}, "apparatus": {"geometry": "mini"}, "particles": {"diameter_mm": 4.0},
          "observable": [dict(o, setup=dict(o["setup"])) for o in OBS]}

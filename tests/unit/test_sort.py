@@ -12,8 +12,8 @@ observed 6e-17 m after 500 steps; tolerance 1e-12 m on 1 mm beads).
 import numpy as np
 import pytest
 
+from sweeps.config import load_config
 from taichi_dem import Interaction, Material, Simulation
-from taichi_dem.config import load_config
 from taichi_dem.errors import ConfigError
 from taichi_dem.runtime import reset
 from tests.conftest import outlet_box

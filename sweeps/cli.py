@@ -38,7 +38,7 @@ def _default_out(kind: str) -> Path:
 
 
 def _config(config, geometry=None, arch=None, seed=None, duration=None, settle=None, extra_run=None):
-    from taichi_dem.config import load_config
+    from sweeps.config import load_config
 
     run = {"geometry": geometry, "arch": arch, "seed": seed, "discharge_s": duration, "settle_s": settle}
     run.update(extra_run or {})
@@ -65,8 +65,8 @@ def _print_summary(s: dict, out: Path) -> None:
 
 
 def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
+    from sweeps.run import run_exchanger  # noqa: I001
     from taichi_dem.errors import ConfigError, SimulationError
-    from taichi_dem.exchanger import run_exchanger  # noqa: I001
 
     try:
         s = run_exchanger(cfg, out, progress=not quiet, resume=resume)
@@ -129,7 +129,7 @@ def _floats(text: str, what: str) -> list[float]:
 
 
 def _sweep(cases, out: Path, quiet: bool):
-    from sweeps.runner import run_cases
+    from sweeps.design import run_cases
 
     rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
     for r in rows:
@@ -144,14 +144,14 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
                  settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
                  quiet: QuietOpt = False):
     """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
-    from sweeps.runner import beverloo_report, outlet_cases
+    from sweeps.design import beverloo_report, outlet_cases
     from taichi_dem.errors import ConfigError
 
     out = out or _default_out("sweep-outlet")
     try:
         base = _config(config, geometry, arch, seed, duration, settle)
         cases = outlet_cases(base, _floats(widths, "--widths"))
-        from taichi_dem.exchanger import load_geometry
+        from sweeps.run import load_geometry
 
         for c in cases:
             load_geometry(c.cfg)  # refuse bad widths before any run
@@ -174,7 +174,7 @@ def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="
                 config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
                 arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False):
     """Tube-arrangement sweep over geometry presets."""
-    from sweeps.runner import tube_cases
+    from sweeps.design import tube_cases
     from taichi_dem.errors import ConfigError
 
     out = out or _default_out("sweep-tubes")
@@ -204,7 +204,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
     from rich.console import Console
     from rich.table import Table
 
-    from taichi_dem import bench as B
+    from sweeps import bench as B
 
     names = ["full", "20k", "scaling"] if case == "all" else [case]
     for n in names:
@@ -259,7 +259,7 @@ def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML pat
              model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
              seed: SeedOpt = None):
     """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
-    from sweeps.commands import cmd_validate
+    from sweeps.studies.commands import cmd_validate
 
     _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
                   seed=seed or 0, observables=_names(observables))
@@ -271,7 +271,7 @@ def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
               observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
               model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
     """Fit model parameters to measured observables (derivative-free, within a run budget)."""
-    from sweeps.commands import cmd_calibrate
+    from sweeps.studies.commands import cmd_calibrate
 
     _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
                   observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
@@ -284,7 +284,7 @@ def diagnose(data: Annotated[str, typer.Argument(help="Measurement set")], model
              replicates: Annotated[int, typer.Option("--replicates", min=1,
                                                      help="Baseline seeds (their spread floors σ_pred)")] = 1):
     """What the model gets wrong, which candidate extension explains it, and the gain."""
-    from sweeps.commands import cmd_diagnose
+    from sweeps.studies.commands import cmd_diagnose
 
     _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
                   seed=seed or 0, budget_per_candidate=budget, observables=_names(observables),
@@ -297,7 +297,7 @@ def experiment(name: Annotated[str, typer.Argument(help="rolling, beaker, repose
                                                                )] = None,
                size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
     """Run one virtual experiment and print its predictions."""
-    from sweeps.commands import cmd_experiment
+    from sweeps.studies.commands import cmd_experiment
 
     _data_command(cmd_experiment, out or _default_out(f"experiment-{name}"), name=name, params=param,
                   size=size, seed=seed or 0)

@@ -2,8 +2,8 @@
 
 Procedure
 ---------
-The set's observables are grouped by :meth:`sweeps.data.MeasurementSet.runs` (one run per distinct experiment
-setup); each group's experiment (:data:`sweeps.experiments.EXPERIMENTS`) runs once with the model and returns
+The set's observables are grouped by :meth:`sweeps.studies.data.MeasurementSet.runs` (one run per distinct experiment
+setup); each group's experiment (:data:`sweeps.studies.experiments.EXPERIMENTS`) runs once with the model and returns
 a prediction for every observable of the group (SI). Per observable::
 
     relative error  r = (pred − meas) / |meas|
@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from sweeps.data import QUANTITIES, MeasurementSet, load_measurements
+from sweeps.studies.data import QUANTITIES, MeasurementSet, load_measurements
 
 Experiments = Mapping[str, Callable[..., dict]]
 
@@ -46,7 +46,7 @@ Experiments = Mapping[str, Callable[..., dict]]
 def _experiments(experiments: Experiments | None) -> Experiments:
     if experiments is not None:
         return experiments
-    from sweeps.experiments import EXPERIMENTS
+    from sweeps.studies.experiments import EXPERIMENTS
 
     return EXPERIMENTS
 
@@ -56,7 +56,7 @@ def as_set(mset) -> MeasurementSet:
     if isinstance(mset, MeasurementSet):
         return mset
     if isinstance(mset, Mapping):
-        from sweeps.data import measurement_set_from_dict
+        from sweeps.studies.data import measurement_set_from_dict
 
         return measurement_set_from_dict(dict(mset))
     return load_measurements(mset)
@@ -117,7 +117,7 @@ def apply_knobs(setup: dict, knobs: Mapping[str, float] | None) -> dict:
     """A copy of an experiment setup with setup-level knobs applied.
 
     ``particles.<key>`` sets ``setup["particles"][key]`` (e.g. ``size_spread``); ``apparatus.<key>`` sets
-    ``setup[key]`` (e.g. ``outlet_delta_mm``, read by :func:`sweeps.experiments.run_discharge`).
+    ``setup[key]`` (e.g. ``outlet_delta_mm``, read by :func:`sweeps.studies.experiments.run_discharge`).
     """
     out = copy.deepcopy(setup)
     for name, v in (knobs or {}).items():
@@ -195,7 +195,7 @@ def validate(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     ----------
     mset : MeasurementSet, path, preset name or dict
     model : dict, optional
-        The ``[model]`` table (missing keys: :class:`taichi_dem.config.ModelConfig` defaults).
+        The ``[model]`` table (missing keys: :class:`sweeps.config.ModelConfig` defaults).
     size : {"full", "small"}
         Passed to every experiment (``small``: reduced rigs, biased; see each experiment).
     seed : int
@@ -203,7 +203,7 @@ def validate(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         Setup-level knobs (:func:`apply_knobs`).
     cache : dict, EvalCache, path or None
     experiments : mapping, optional
-        Experiment name -> function (default :data:`sweeps.experiments.EXPERIMENTS`; tests pass fakes).
+        Experiment name -> function (default :data:`sweeps.studies.experiments.EXPERIMENTS`; tests pass fakes).
 
     Returns
     -------

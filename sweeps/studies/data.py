@@ -1,7 +1,7 @@
 """Measurement sets: measured (or published) observables in TOML, validated and converted to SI once.
 
 A measurement set says which apparatus and particles it was measured with and lists observables. Each
-observable names the virtual experiment that predicts it (:data:`sweeps.experiments.EXPERIMENTS`) and that
+observable names the virtual experiment that predicts it (:data:`sweeps.studies.experiments.EXPERIMENTS`) and that
 experiment's setup parameters, so a calibration can run each experiment once per distinct setup and compare
 ``prediction[name]`` with ``value_si ± uncertainty_si``.
 
@@ -72,9 +72,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-DATA_DIR = Path(__file__).resolve().parent.parent / "assets" / "data"
+DATA_DIR = Path(__file__).resolve().parents[2] / "assets" / "data"
 
-#: names of the virtual experiments (:data:`sweeps.experiments.EXPERIMENTS` has the same keys; kept here so
+#: names of the virtual experiments (:data:`sweeps.studies.experiments.EXPERIMENTS` has the same keys; kept here so
 #: loading data does not import Taichi)
 EXPERIMENT_NAMES = ("rolling", "repose", "beaker", "discharge")
 

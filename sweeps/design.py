@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from taichi_dem.config import RunConfig
+from sweeps.config import RunConfig
 
 COLUMNS = [
     "case", "geometry", "outlet_width_mm", "tubes", "status", "mass_flow_gps", "mass_flow_err_gps",
@@ -53,9 +53,9 @@ def _row(case: Case, summary: dict, folder: Path) -> dict:
 
 def run_cases(cases: list[Case], out_dir, progress: bool = False, log=print) -> list[dict]:
     """Run every case (skipping finished ones) and write ``sweep.csv``; returns the rows."""
+    from sweeps.run import run_exchanger
     from taichi_dem import runtime
     from taichi_dem.errors import SimulationError
-    from taichi_dem.exchanger import run_exchanger
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

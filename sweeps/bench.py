@@ -66,9 +66,9 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
                     precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15,
                     execution: str = "auto") -> dict:
     """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling."""
+    from sweeps.config import load_config
+    from sweeps.run import ExchangerRun
     from taichi_dem import runtime
-    from taichi_dem.config import load_config
-    from taichi_dem.exchanger import ExchangerRun
 
     preset = CASES[case]
     runtime.reset()

@@ -3,7 +3,7 @@
 Each takes the parsed arguments and an output folder, runs the library, writes JSON + Markdown into the
 folder and returns a short text summary. A model file is a TOML with a ``[model]`` table like a run
 config's (``[model.particle_glass] friction = 0.5``); ``None`` means the defaults of
-:class:`taichi_dem.config.ModelConfig`. ``observables`` restricts a set to some of its observables (names).
+:class:`sweeps.config.ModelConfig`. ``observables`` restricts a set to some of its observables (names).
 
 * ``cmd_validate(data, model, out, size, seed)`` -> ``validation.json``, ``validation.md``
 * ``cmd_calibrate(data, params, observables, budget, model, out, size, seed)`` -> ``calibration.json/.md``
@@ -25,10 +25,10 @@ from pathlib import Path
 
 
 def load_model(path: str | None) -> dict:
-    """The ``[model]`` table of a TOML file (validated by :class:`taichi_dem.config.ModelConfig`)."""
+    """The ``[model]`` table of a TOML file (validated by :class:`sweeps.config.ModelConfig`)."""
     if not path:
         return {}
-    from taichi_dem.config import ModelConfig, from_dict
+    from sweeps.config import ModelConfig, from_dict
 
     d = tomllib.loads(Path(path).read_text()).get("model", {})
     from_dict(ModelConfig, dict(d), "model")
@@ -36,7 +36,7 @@ def load_model(path: str | None) -> dict:
 
 
 def _set(data: str, observables: list[str] | None):
-    from sweeps.validate import as_set
+    from sweeps.studies.validate import as_set
 
     ms = as_set(data)
     if observables:
@@ -53,7 +53,7 @@ def _write(out: Path, stem: str, result: dict, md: str) -> None:
 
 def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", seed: int = 0,
                  observables: list[str] | None = None) -> str:
-    from sweeps.validate import validate, write_report
+    from sweeps.studies.validate import validate, write_report
 
     r = validate(_set(data, observables), load_model(model), size=size, seed=seed)
     write_report(r, out)
@@ -65,7 +65,7 @@ def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", se
 def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = None, budget: int = 20,
                   model: str | None = None, out: Path = Path("calibration"), size: str = "full",
                   seed: int = 0) -> str:
-    from sweeps.calibrate import calibrate, markdown
+    from sweeps.studies.calibrate import calibrate, markdown
 
     r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed)
     _write(out, "calibration", r, markdown(r))
@@ -77,7 +77,7 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, budget_per_candidate: int = 4, observables: list[str] | None = None,
                  cache: str | None = None, replicates: int = 1) -> str:
-    from sweeps.diagnose import diagnose, markdown
+    from sweeps.studies.diagnose import diagnose, markdown
 
     r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed,
                  budget_per_candidate=budget_per_candidate, cache=cache, replicates=replicates)
@@ -88,9 +88,9 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
 
 def cmd_experiment(name: str, params: list[str] | None = None, out: Path = Path("experiment"), size: str = "full",
                    seed: int = 0) -> str:
-    from sweeps.calibrate import apply
-    from sweeps.experiments import EXPERIMENTS
-    from sweeps.validate import apply_knobs
+    from sweeps.studies.calibrate import apply
+    from sweeps.studies.experiments import EXPERIMENTS
+    from sweeps.studies.validate import apply_knobs
 
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")

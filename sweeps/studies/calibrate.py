@@ -2,8 +2,8 @@
 
 Objective
 ---------
-With predictions p_i(θ) of the chosen observables (:func:`sweeps.validate.predict`) and measurements
-m_i ± σ_i (σ_i² = σ_meas² + σ_pred², see :mod:`sweeps.validate`)::
+With predictions p_i(θ) of the chosen observables (:func:`sweeps.studies.validate.predict`) and measurements
+m_i ± σ_i (σ_i² = σ_meas² + σ_pred², see :mod:`sweeps.studies.validate`)::
 
     χ²(θ) = Σ_i z_i(θ)²,   z_i = (p_i(θ) − m_i) / σ_i
 
@@ -22,7 +22,7 @@ points nearest the optimum; the Δχ² = 1 contour gives cov(u) = A⁻¹, then �
 θ ln10 σ_u (log). ``err`` is NaN when the fitted curvature is not positive (a flat or boundary optimum).
 
 Parameter names: ``<pair>.<key>`` with pair ``particle_particle``, ``particle_steel``, ``particle_glass`` or
-``all`` (the three pairs together) and key a :class:`taichi_dem.config.ContactConfig` field; setup-level
+``all`` (the three pairs together) and key a :class:`sweeps.config.ContactConfig` field; setup-level
 knobs ``particles.size_spread`` and ``apparatus.outlet_delta_mm`` (effective outlet width = nominal + delta).
 
 Result of :func:`calibrate`::
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sweeps.validate import EvalCache, as_set, compare, predict
+from sweeps.studies.validate import EvalCache, as_set, compare, predict
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,7 @@ PARAMETERS["apparatus.outlet_delta_mm"] = Parameter(-3.0, 3.0, "linear",
 
 
 def _defaults(key: str) -> float:
-    from taichi_dem.config import ContactConfig
+    from sweeps.config import ContactConfig
 
     return float(getattr(ContactConfig(), key))
 
@@ -193,7 +193,7 @@ def calibrate(mset, params: list[str], observables: list[str] | None = None, bud
     model : dict, optional
         Starting model (``[model]`` table); unfitted keys are kept.
     size, seed, knobs, cache, experiments
-        As :func:`sweeps.validate.validate`.
+        As :func:`sweeps.studies.validate.validate`.
 
     Returns
     -------

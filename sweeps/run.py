@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
+from sweeps.config import RunConfig, to_toml
+from sweeps.sensors import AreaBox, area_velocities, batch_mean, mser_truncation
 from taichi_dem import __version__
-from taichi_dem.config import RunConfig, to_toml
 from taichi_dem.errors import ConfigError, SimulationError
-from taichi_dem.sensors import AreaBox, area_velocities, batch_mean, mser_truncation
 
 BAND_COUNT = 4
 SPEED_SCALE_MM_S = 50.0  # fixed colour scale of speed frames, so frames of a GIF compare

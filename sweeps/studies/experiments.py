@@ -2,7 +2,7 @@
 
 Every experiment has the signature ``run_<name>(model, setup, size="full", seed=0) -> dict[str, float]``:
 
-* ``model``: contact parameters in the shape of :class:`taichi_dem.config.ModelConfig` (missing keys take its
+* ``model``: contact parameters in the shape of :class:`sweeps.config.ModelConfig` (missing keys take its
   defaults)::
 
       {"stiffness_scale": 1e-4, "rolling_model": "epsd",
@@ -11,8 +11,8 @@ Every experiment has the signature ``run_<name>(model, setup, size="full", seed=
        "particle_steel": {...}, "particle_glass": {...}}
 
 * ``setup``: the apparatus and particles (``MeasurementSet.apparatus()``), the experiment's setup parameters
-  (:data:`sweeps.data.SETUP_KEYS`, units in the key suffix) and optionally ``observables``: the requests of
-  :meth:`sweeps.data.MeasurementSet.runs` (``{"name", "quantity", ...}``). Missing parameters take the seed
+  (:data:`sweeps.studies.data.SETUP_KEYS`, units in the key suffix) and optionally ``observables``: the requests of
+  :meth:`sweeps.studies.data.MeasurementSet.runs` (``{"name", "quantity", ...}``). Missing parameters take the seed
   study's values.
 * ``size``: ``"full"`` (the real apparatus) or ``"small"`` (a reduced version for tests; each function says
   what it reduces and how that biases the result).
@@ -38,13 +38,13 @@ G = 9.81
 
 # ---------------------------------------------------------------------------------------------- helpers
 def _model(model: dict | None):
-    from taichi_dem.config import ModelConfig, from_dict
+    from sweeps.config import ModelConfig, from_dict
 
     return from_dict(ModelConfig, dict(model or {}), "model")
 
 
 def _particles(setup: dict):
-    from taichi_dem.config import ParticlesConfig
+    from sweeps.config import ParticlesConfig
 
     p = dict(setup.get("particles", {}))
     keep = {k: float(p[k]) for k in ("diameter_mm", "size_spread", "density", "youngs_modulus", "poisson")
@@ -61,8 +61,8 @@ def _radii(pc, n: int, rng) -> np.ndarray | float:
 
 def _materials_and_interactions(mc, pc):
     """Particle, steel and glass materials (Young's moduli × stiffness_scale) and their three pairs."""
+    from sweeps.config import MaterialsConfig
     from taichi_dem import Interaction, Material
-    from taichi_dem.config import MaterialsConfig
 
     s = mc.stiffness_scale
     mats = MaterialsConfig()
@@ -412,13 +412,13 @@ def _preset_outlet_mm(geom: str) -> float:
 
     p = Path(geom)
     if not p.suffix:
-        p = Path(__file__).resolve().parent.parent / "assets" / "exchanger" / f"{geom}.toml"
+        p = Path(__file__).resolve().parents[2] / "assets" / "exchanger" / f"{geom}.toml"
     return float(tomllib.loads(p.read_text())["outlet_width_mm"])
 
 
 def _box_run_class():
-    from taichi_dem.exchanger import ExchangerRun
-    from taichi_dem.sensors import area_velocities
+    from sweeps.run import ExchangerRun
+    from sweeps.sensors import area_velocities
 
     class BoxRun(ExchangerRun):
         """An exchanger run that also records downward velocities in explicit x–z boxes."""
@@ -450,7 +450,7 @@ def _box_run_class():
 def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
     """Steady discharge of the exchanger: mass flow, area velocities and retained particle count.
 
-    A thin wrapper around :func:`taichi_dem.exchanger.run_exchanger`: builds a RunConfig from ``model`` (the
+    A thin wrapper around :func:`sweeps.run.run_exchanger`: builds a RunConfig from ``model`` (the
     ``[model]`` section), ``setup["particles"]``, the apparatus ``setup["geometry"]`` (a preset name, or a
     geometry block written to ``geometry.toml`` in the run folder), ``outlet_width_mm`` and ``discharge_s``,
     fills (lattice), opens the slot with recycling and reads the summary's steady-state means (MSER-5 window,
@@ -466,13 +466,13 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
 
     Default names: ``mass_flow``, ``particles``, ``discharge_jammed``, ``v_{a..d}_{wall,bulk}``. Requested
     mass-flow and velocity observables (area or box) also get ``<name>.err``: the batch-mean standard error of the
-    steady window (the simulation's statistical uncertainty, σ_pred in :mod:`sweeps.validate`).
+    steady window (the simulation's statistical uncertainty, σ_pred in :mod:`sweeps.studies.validate`).
     """
     _check_size(size)
+    from sweeps.config import RunConfig, from_dict
+    from sweeps.run import run_exchanger
+    from sweeps.sensors import AreaBox, batch_mean
     from taichi_dem import runtime
-    from taichi_dem.config import RunConfig, from_dict
-    from taichi_dem.exchanger import run_exchanger
-    from taichi_dem.sensors import AreaBox, batch_mean
 
     mc, pc = _model(model), _particles(setup)
     reqs = setup.get("observables") or []

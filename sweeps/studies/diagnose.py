@@ -2,7 +2,7 @@
 
 Procedure
 ---------
-1. **Baseline.** Predict every observable with the given model (:func:`sweeps.validate.predict`):
+1. **Baseline.** Predict every observable with the given model (:func:`sweeps.studies.validate.predict`):
    z_i = (p_i − m_i)/σ_i with σ_i² = σ_meas,i² + σ_pred,i² (σ_pred: the simulation's own statistical error,
    e.g. the batch-mean error of a discharge; at the grid points below, interpolated like the response; with
    ``replicates`` > 1 the baseline is the mean of that many seeds and their spread is σ_pred's floor),
@@ -33,7 +33,7 @@ Procedure
 4. **Gain**: z and relative error per observable before (baseline) and after (the cause's full fit,
    interpolated), RMS z overall and held-out.
 
-Evaluations are cached by (experiment, setup, model, size, seed) (:class:`sweeps.validate.EvalCache`); pass
+Evaluations are cached by (experiment, setup, model, size, seed) (:class:`sweeps.studies.validate.EvalCache`); pass
 ``cache=`` a dict or a directory to share the candidates' grid responses between diagnoses.
 
 JSON schema of :func:`diagnose` (all numbers SI unless a key says ``_unit``)::
@@ -57,7 +57,7 @@ JSON schema of :func:`diagnose` (all numbers SI unless a key says ``_unit``)::
 Adding a candidate
 ------------------
 Add a :class:`Candidate` to :data:`CANDIDATES` with a name, its parameter names (each must be in
-:data:`sweeps.calibrate.PARAMETERS`, which declares bounds and scale; add it there if new, and make the
+:data:`sweeps.studies.calibrate.PARAMETERS`, which declares bounds and scale; add it there if new, and make the
 experiments read it) and a docstring-like ``doc`` saying which physics it represents.
 """
 
@@ -70,8 +70,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sweeps.calibrate import PARAMETERS, apply, current_value
-from sweeps.validate import EvalCache, as_set, compare, predict
+from sweeps.studies.calibrate import PARAMETERS, apply, current_value
+from sweeps.studies.validate import EvalCache, as_set, compare, predict
 
 
 @dataclass(frozen=True)
@@ -373,9 +373,9 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     candidates : list of names, dict of Candidate, or None
         Default: all of :data:`CANDIDATES`.
     cache : dict, directory or EvalCache, optional
-        Shared evaluations (see :class:`sweeps.validate.EvalCache`).
+        Shared evaluations (see :class:`sweeps.studies.validate.EvalCache`).
     experiments : mapping, optional
-        Experiment name -> function (default :data:`sweeps.experiments.EXPERIMENTS`).
+        Experiment name -> function (default :data:`sweeps.studies.experiments.EXPERIMENTS`).
     penalty : float
         Added to a candidate's summed held-out z² per fitted parameter.
 

@@ -4,7 +4,7 @@
 import numpy as np
 import taichi as ti
 
-from taichi_dem.walls import Cylinder, Plane, Slot
+from taichi_dem.walls.specs import Cylinder, Plane, Slot
 
 
 @ti.data_oriented
