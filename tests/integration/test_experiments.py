@@ -1,4 +1,4 @@
-"""Virtual experiments at size="small" (sweeps/experiments.py), against theory where there is one.
+"""Virtual experiments at size="small" (sweeps/studies/experiments.py), against theory where there is one.
 
 Each run takes seconds to ~25 s on a busy 2-core machine (kernels compile on a process's first run).
 """

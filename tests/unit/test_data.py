@@ -1,5 +1,5 @@
 """Measurement sets: the shipped sets load, values follow from their raw readings, and every validation
-error names the offending key (sweeps/data.py)."""
+error names the offending key (sweeps/studies/data.py)."""
 
 import copy
 import math
