@@ -1,1 +1,4 @@
-"""Studies against measured data: the track operator and the seed study."""
+"""Calibration, validation and diagnosis against measured data: the measurement-set format
+(:mod:`.data`), the virtual experiments (:mod:`.experiments`), model vs data (:mod:`.validate`), parameter
+fits (:mod:`.calibrate`), what the model gets wrong (:mod:`.diagnose`), the CLI's functions (:mod:`.commands`),
+the camera's track operator (:mod:`.tracks`) and the seed study (:mod:`.seed_study`, :mod:`.seed_report`)."""

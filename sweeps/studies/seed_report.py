@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
-from sweeps.data import load_measurements
+from sweeps.studies.data import load_measurements
 
 AREAS = ("a", "b", "c", "d")
 #: the paper's simulation (Table 4 ranges as midpoint ± half range; mass flow and count as reported)

@@ -3,10 +3,10 @@
 Steps (each a function; ``python -m sweeps.studies.seed_study <step>`` runs one and writes JSON):
 
 1. ``materials``: the roll test gives the rolling resistance on steel by the rigid-body V-groove theory
-   (:func:`sweeps.experiments.mu_r_from_rolling_time`), checked by the DEM roll; the bar angle's ±0.1°
+   (:func:`sweeps.studies.experiments.mu_r_from_rolling_time`), checked by the DEM roll; the bar angle's ±0.1°
    and the stopwatch's ±0.3 s are propagated. The repose pot (a steel cylinder, diameter ASSUMED 120 mm =
-   30 d, :func:`sweeps.experiments.run_repose`) is run over particle–particle friction to find the μs
-   that gives 15°; the beaker (:func:`sweeps.experiments.run_beaker`) checks the packing. Nothing is tuned
+   30 d, :func:`sweeps.studies.experiments.run_repose`) is run over particle–particle friction to find the μs
+   that gives 15°; the beaker (:func:`sweeps.studies.experiments.run_beaker`) checks the packing. Nothing is tuned
    on the discharge here.
 2. ``rig``: the full-scale runs' summaries (means over realisations, their spread) and the camera
    operator on their glass-layer tracks (:mod:`sweeps.studies.tracks`) against Table 1 and Table 3.
@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
-from sweeps.data import load_measurements
-from sweeps.experiments import EXPERIMENTS, mu_r_from_rolling_time
+from sweeps.sensors import read_tracks
+from sweeps.studies.data import load_measurements
+from sweeps.studies.experiments import EXPERIMENTS, mu_r_from_rolling_time
 from sweeps.studies.tracks import (
     TapeGap,
     direct_transits,
@@ -34,7 +35,6 @@ from sweeps.studies.tracks import (
     stitched_transits,
     summarise,
 )
-from taichi_dem.sensors import read_tracks
 
 AREAS = ("a", "b", "c", "d")
 
@@ -87,7 +87,7 @@ def roll_calibration(mset=None, dem_check: bool = True) -> dict:
 def repose_scan(mu_s_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print) -> dict:
     """Repose angle in the pot for each particle–particle friction; the μs that gives the measured angle.
 
-    Every run: the pot of :func:`sweeps.experiments.run_repose` (steel, diameter 30 d unless the set gives
+    Every run: the pot of :func:`sweeps.studies.experiments.run_repose` (steel, diameter 30 d unless the set gives
     one), μr on every pair, the other parameters the paper's. The μs at the measured angle is interpolated
     linearly between the two bracketing runs (NaN if none brackets it); its σ is the measured angle's σ
     through the local slope.

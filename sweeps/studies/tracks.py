@@ -2,7 +2,7 @@
 
 The seed study's Table 3 is one particle seen through the glass wall, followed from tape position
 L1 to L2 (L measured down from the top of the glass, z = H − L) and timed: v = (L2 − L1)/t. The
-operator predicts exactly that from a run's ``tracks.bin`` (:class:`taichi_dem.sensors.TrackRecorder`):
+operator predicts exactly that from a run's ``tracks.bin`` (:class:`sweeps.sensors.TrackRecorder`):
 
 * **Direct tracks**: glass-layer particles whose recorded path crosses z(L1) downwards inside the
   gap's x-window and later crosses z(L2); the transit time is interpolated linearly between samples

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from taichi_dem.config import load_config
-from taichi_dem.exchanger import ExchangerRun, run_exchanger
+from sweeps.config import load_config
+from sweeps.run import ExchangerRun, run_exchanger
 
 #: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
 #: standard errors of the two short runs) when the stiffness is quadrupled.
@@ -154,8 +154,8 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
 
 
 def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
+    from sweeps.sensors import read_tracks
     from taichi_dem import runtime
-    from taichi_dem.sensors import read_tracks
 
     def cfg(discharge_s):
         return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05).replace(

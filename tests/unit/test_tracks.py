@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from sweeps.sensors import TRACK_DTYPE, TrackRecorder, read_tracks
 from sweeps.studies.tracks import TapeGap, direct_transits, displacement_pool, glass_layer, stitched_transits, summarise
-from taichi_dem.sensors import TRACK_DTYPE, TrackRecorder, read_tracks
 
 H = 0.43
 R = 2e-3
