@@ -137,7 +137,7 @@ def tape_gaps(mset, g) -> dict[str, TapeGap]:
     return out
 
 
-def run_tracks(run_dir, mset=None, lag_s: float = 0.25, n_tracks: int = 400, seed: int = 0,
+def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed: int = 0,
                n_paths: int = 6) -> dict:
     """The camera operator on one run's glass-layer tracks, over its steady window.
 
@@ -233,10 +233,12 @@ def main(argv=None) -> None:
         _write(res, out / f"materials_{size}.json")
     elif step == "tracks":
         for run in argv[2:]:
-            res = run_tracks(run)
-            _write(res, out / f"tracks_{Path(run).name}.json")
-            for a, r in res["gaps"].items():
-                print(a, r["direct"], r["stitched"], r["box_wall_mm_s"])
+            for lag in (0.1, 0.25):
+                res = run_tracks(run, lag_s=lag)
+                tag = "" if lag == 0.1 else f"_lag{lag:g}"
+                _write(res, out / f"tracks_{Path(run).name}{tag}.json")
+                for a, r in res["gaps"].items():
+                    print(Path(run).name, lag, a, r["direct"], r["stitched"], r["box_wall_mm_s"])
     elif step == "report":
         from sweeps.studies import seed_report as rep
 
