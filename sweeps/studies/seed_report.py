@@ -36,17 +36,25 @@ def realisations(values) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else math.nan, int(len(v))
 
 
+def _sigma_mean(sd: float, stderrs) -> float:
+    se = np.asarray([x for x in stderrs if x is not None and math.isfinite(x)], float)
+    within = math.sqrt(float(np.sum(se**2))) / len(se) if len(se) else math.nan
+    between = sd / math.sqrt(len(se)) if math.isfinite(sd) and len(se) > 1 else math.nan
+    return float(np.nanmax([within, between])) if math.isfinite(within) or math.isfinite(between) else math.nan
+
+
 def case_values(summaries: list[dict], tracks: list[dict | None]) -> dict:
     """Per observable: (mean, σ_pred, realisation sd, n, kind) over the runs of one case.
 
-    Mass flow: mean over runs; σ_pred = realisation sd / √n, or the within-run standard error for
-    one run. Velocities: the track operator's mean camera velocity where tracks exist (σ_pred =
-    one-track sd ⊕ realisation sd/√n: the measurement is one track), else the glass-layer box mean.
+    Mass flow and boxes: mean over runs; σ_pred = the larger of realisation sd / √n and the within-run
+    standard errors combined, √(Σ se²) / n (two fills estimate a spread poorly). Velocities: the track
+    operator's mean camera velocity where tracks exist (σ_pred = one-track sd ⊕ realisation sd/√n: the
+    measurement is one track), and the glass-layer box mean.
     """
     out = {}
     q = [s["steady"]["mass_flow_gps"]["mean"] for s in summaries]
     m, sd, n = realisations(q)
-    se = summaries[0]["steady"]["mass_flow_gps"]["stderr"] if n == 1 else sd / math.sqrt(n)
+    se = _sigma_mean(sd, [s["steady"]["mass_flow_gps"]["stderr"] for s in summaries])
     out["mass_flow"] = (m, se, sd, n, "steady mean")
     m, sd, n = realisations([s["fill"]["particles"] for s in summaries])
     out["particles"] = (m, sd / math.sqrt(n) if n > 1 else 0.0, sd, n, "after fill")
@@ -56,7 +64,8 @@ def case_values(summaries: list[dict], tracks: list[dict | None]) -> dict:
         key = f"v_{a}_wall"
         box = [s["steady"]["area_velocity_mm_s"].get(a, {}).get("wall", {}).get("mean", math.nan) for s in summaries]
         mb, sdb, nb = realisations(box)
-        seb = (summaries[0]["steady"]["area_velocity_mm_s"][a]["wall"]["stderr"] if nb == 1 else sdb / math.sqrt(nb))
+        seb = _sigma_mean(sdb, [s["steady"]["area_velocity_mm_s"].get(a, {}).get("wall", {}).get("stderr", math.nan)
+                                for s in summaries])
         out[key + "_box"] = (mb, seb, sdb, nb, "box")
         tr = [t["gaps"][a]["stitched"] for t in tracks if t is not None and "v_mean_mm_s" in t["gaps"][a]["stitched"]]
         if tr:

@@ -138,13 +138,15 @@ def tape_gaps(mset, g) -> dict[str, TapeGap]:
 
 
 def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed: int = 0,
-               n_paths: int = 6) -> dict:
+               n_paths: int = 6, t_from: float | None = None) -> dict:
     """The camera operator on one run's glass-layer tracks, over its steady window.
 
     For every Table 3 gap: the direct tracks (L1 to L2 inside the recording), the stitched tracks
     (displacements over ``lag_s`` drawn per 4 mm cell) and, as a check of the stitching where both exist,
     direct and stitched tracks over a short tape distance from the same L1 (a third of what the box
-    velocity covers in the recorded window).
+    velocity covers in the recorded window). ``t_from`` overrides the start of the window (default: the
+    run's detected steady start), for runs whose upper bed is still starting to move after the outlet flow
+    has settled.
     """
     run_dir = Path(run_dir)
     mset = mset or load_measurements("seed_experiment")
@@ -153,7 +155,9 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     g = geo.load_exchanger(cfg_geom)
     if abs(summary["geometry"]["outlet_width_mm"] - g.outlet_width * 1e3) > 1e-9:
         g = g.with_outlet_width(summary["geometry"]["outlet_width_mm"] * 1e-3)
-    t_from = summary["steady"]["start_s"] if summary["steady"].get("detected") else summary["discharge"]["opened_at_s"]
+    if t_from is None:
+        st = summary["steady"]
+        t_from = st["start_s"] if st.get("detected") else summary["discharge"]["opened_at_s"]
     rec = read_tracks(run_dir / "tracks.bin")
     rec = glass_layer(rec[rec["t_s"] >= t_from - 1e-9])
     times = sample_times(rec)
@@ -206,6 +210,36 @@ def realisations(values) -> dict:
     return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else float("nan"), "n": int(len(v))}
 
 
+def window_summary(run_dir, t_from: float) -> dict:
+    """The run's summary with its steady statistics recomputed over t ≥ ``t_from`` from timeseries.csv.
+
+    The detected (MSER-5) window is kept as ``steady_mser``; ``steady`` holds the batch means ± standard
+    errors of the same quantities over the later window, for runs whose outlet flow settles before the
+    upper bed has started to move.
+    """
+    import csv
+
+    from sweeps.sensors import batch_mean
+
+    run_dir = Path(run_dir)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    with (run_dir / "timeseries.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] == "discharge" and float(r["t_s"]) >= t_from - 1e-9]
+    if len(rows) < 2:
+        raise ValueError(f"{run_dir}: {len(rows)} discharge samples at t >= {t_from} s")
+
+    def bm(key):
+        m, e, _ = batch_mean([float(r[key]) for r in rows])
+        return {"mean": m, "stderr": e}
+
+    st = {"detected": True, "start_s": float(rows[0]["t_s"]), "end_s": float(rows[-1]["t_s"]), "samples": len(rows),
+          "window": f"t >= {t_from} s", "mass_flow_gps": bm("mass_flow_gps"), "particles": bm("n_particles"),
+          "stagnant_fraction": bm("stagnant_fraction"),
+          "area_velocity_mm_s": {a: {layer: bm(f"v_{a}_{layer}_mm_s") for layer in ("wall", "bulk")} for a in AREAS}}
+    summary["steady_mser"], summary["steady"] = summary["steady"], st
+    return summary
+
+
 def _write(obj, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(obj, indent=2))
@@ -216,6 +250,7 @@ def main(argv=None) -> None:
     if not argv:
         raise SystemExit("usage: python -m sweeps.studies.seed_study materials OUT_DIR [full|small]\n"
                          "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...\n"
+                         "       python -m sweeps.studies.seed_study window OUT_DIR T_FROM RUN_DIR...\n"
                          "       python -m sweeps.studies.seed_study report FIG_DIR [ASSET_DIR]")
     step, out = argv[0], Path(argv[1])
     if step == "materials":
@@ -232,13 +267,24 @@ def main(argv=None) -> None:
                                                     size=size)}
         _write(res, out / f"materials_{size}.json")
     elif step == "tracks":
-        for run in argv[2:]:
-            for lag in (0.1, 0.25):
-                res = run_tracks(run, lag_s=lag)
-                tag = "" if lag == 0.1 else f"_lag{lag:g}"
+        runs, t_from, lags = argv[2:], None, (0.1, 0.25)
+        if "--from" in runs:
+            i = runs.index("--from")
+            t_from, runs = float(runs[i + 1]), runs[:i] + runs[i + 2:]
+        if "--lags" in runs:
+            i = runs.index("--lags")
+            lags, runs = tuple(float(x) for x in runs[i + 1].split(",")), runs[:i] + runs[i + 2:]
+        for run in runs:
+            for k, lag in enumerate(lags):
+                res = run_tracks(run, lag_s=lag, t_from=t_from)
+                tag = "" if k == 0 else f"_lag{lag:g}"
                 _write(res, out / f"tracks_{Path(run).name}{tag}.json")
                 for a, r in res["gaps"].items():
                     print(Path(run).name, lag, a, r["direct"], r["stitched"], r["box_wall_mm_s"])
+    elif step == "window":
+        t_from = float(argv[2])
+        for run in argv[3:]:
+            _write(window_summary(run, t_from), out / f"summary_{Path(run).name}.json")
     elif step == "report":
         from sweeps.studies import seed_report as rep
 
