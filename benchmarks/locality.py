@@ -44,24 +44,24 @@ def _timer(fn, calls=4):
 def _passes(sim) -> dict:
     import taichi as ti
 
-    from taichi_dem.simulation import THREAD_STRIDE
+    from taichi_dem.step import THREAD_STRIDE
 
-    st, n, L = sim.particles, sim.particles.high, sim.grid.pool
+    st, n, pool, step = sim.particles, sim.particles.high, sim.grid.pool, sim.step_kernels
 
     @ti.kernel
     def own(n: ti.i32):
         for kk in range(sim.chunks * THREAD_STRIDE):  # a chunk per task, as the step runs them
             if kk % THREAD_STRIDE == 0:
-                sim._forces_chunk(L, kk // THREAD_STRIDE, 0.0)
+                step.own_pairs_of_chunk(pool, kk // THREAD_STRIDE, 0.0)
 
     @ti.kernel
     def gather(n: ti.i32):
         for i in range(n):
             if st.active[i] == 1:
-                sim._forces_gather(i)
+                step.gather(i)
 
     return {"own_ms": _timer(lambda: own(n)), "gather_ms": _timer(lambda: gather(n)),
-            "build_ms": _timer(sim._build, calls=1)}
+            "build_ms": _timer(lambda: sim.time_phase("build"), calls=1)}
 
 
 def _run(checkpoint, preset, order):
@@ -99,7 +99,7 @@ def measure(checkpoint: Path, order: str, threads: int, preset: str) -> dict:
         t0 = time.perf_counter()
         sorted_.sort_by_cell()
         sorts.append(time.perf_counter() - t0)
-    sorted_._setup()  # the chunks of the new order
+    sorted_.prepare()  # the chunks of the new order
     timers = {"unsorted": _passes(plain), "sorted": _passes(sorted_)}
     kept = {k: (s.particles.force.to_numpy(), s.particles.torque.to_numpy())
             for k, s in (("unsorted", plain), ("sorted", sorted_))}

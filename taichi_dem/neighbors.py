@@ -5,12 +5,12 @@ Build (every time a particle has moved more than half the skin since the last bu
 1. bounding box of the active particles; cells of size ≥ 2 r_max + skin (enlarged only if the
    box would need more cells than the budget, which keeps a sparse cloud cheap and stays exact);
 2. counting sort: count per cell, serial prefix sum, scatter of particle ids;
-3. one sweep over the cells finds each particle's new row into a scratch array (``Pool.tmp``,
+3. one sweep over the cells finds each particle's new row into a scratch array (``Pool.sweep_keys``,
    each row where an atomic cursor put it): first the walls within the skin (key
    ``wid − WALL_KEY``, negative), then every j > i with |x_i − x_j| < r_i + r_j + skin, sorted
    by j;
 4. the histories worth carrying (nonzero springs of live pairs whose partner is still in the new
-   row; none for a particle added since the last build, ``fresh``) are compacted to the front of
+   row; none for a particle added since the last build, ``added_since_build``) are compacted to the front of
    the pool, in row order (one serial forward pass: every entry moves to a place at or before
    its own, so it works in place);
 5. a scan of the new row lengths gives the CSR offsets ``start[i] .. start[i+1]``, and one
@@ -59,8 +59,8 @@ class Pool:
         self.key = ti.field(ti.i32)
         self.ft = ti.Vector.field(3, fp)  # tangential spring force on the owner [N]
         self.mr = ti.Vector.field(3, fp)  # rolling spring torque on the owner [N m]
-        self.tmp = ti.field(ti.i32)  # build: rows as the sweep wrote them
-        for f in (self.key, self.ft, self.mr, self.tmp):  # one array each (struct of arrays)
+        self.sweep_keys = ti.field(ti.i32)  # build: the rows as the sweep wrote them
+        for f in (self.key, self.ft, self.mr, self.sweep_keys):  # one array each (struct of arrays)
             # one spare entry: a loop condition may read one past a row's end
             fb.dense(ti.i, self.cap + 1).place(f)
         self._tree = fb.finalize()
@@ -106,14 +106,16 @@ class NeighborGrid:
         # initial pool: max_neighbors / 4 entries per particle (a pair is held once: half the
         # neighbours, and about half of those touch); grows at a build that needs more
         self.pool = Pool(cap, max(64, cap * max(1, int(max_neighbors)) // 4), fp)
-        self.cnt = ti.field(ti.i32, shape=cap)
-        self.sstart = ti.field(ti.i32, shape=cap + 1)
+        # entries of each particle's new row (the sweep's); free between builds, when the schedule
+        # uses it as scratch for the work of each row
+        self.row_len = ti.field(ti.i32, shape=cap)
+        self.kept_start = ti.field(ti.i32, shape=cap + 1)  # build: row offsets of the histories kept
         self.sorted_ids = ti.field(ti.i32, shape=cap)
         self.cell_of = ti.field(ti.i32, shape=cap)
-        self.tpos = ti.field(ti.i32, shape=cap)  # where the sweep put each row in Pool.tmp
+        self.sweep_at = ti.field(ti.i32, shape=cap)  # where the sweep put each row in Pool.sweep_keys
         self.cursor = ti.field(ti.i32, shape=())
         self.needed = ti.field(ti.i32, shape=())  # longest row of the last sweep
-        self.k_row = 32  # local array of the sweep (compile-time size, grows)
+        self.row_cap = 32  # local array of the sweep (compile-time size, grows)
         self.lo = ti.Vector.field(3, fp, shape=())
         self.hi = ti.Vector.field(3, fp, shape=())
         self.cell_size = ti.field(fp, shape=())
@@ -160,42 +162,42 @@ class NeighborGrid:
         return c[0] + d[0] * (c[1] + d[1] * c[2])
 
     @ti.kernel
-    def _count(self, n: ti.i32, ncell: ti.i32, cc: ti.template(), ser: ti.template()):
+    def _count(self, n: ti.i32, ncell: ti.i32, counts: ti.template(), ser: ti.template()):
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for c in range(ncell):
-            cc[c] = 0
+            counts[c] = 0
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
                 c = self.cell_id(self.cell_coord(self.state.pos[i]))
                 self.cell_of[i] = c
-                ti.atomic_add(cc[c], 1)
+                ti.atomic_add(counts[c], 1)
 
     @ti.kernel
-    def _prefix(self, ncell: ti.i32, cc: ti.template(), cs: ti.template(), cf: ti.template()):
+    def _prefix(self, ncell: ti.i32, counts: ti.template(), starts: ti.template(), fill: ti.template()):
         ti.loop_config(serialize=True)
         for c in range(ncell):
-            cs[c + 1] = cs[c] + cc[c]
-            cf[c] = cs[c]
+            starts[c + 1] = starts[c] + counts[c]
+            fill[c] = starts[c]
 
     @ti.kernel
-    def _scan(self, n: ti.i32, cnt: ti.template(), out: ti.template()) -> ti.i32:
-        # out[i] = cnt[0] + … + cnt[i−1]; returns the total
+    def _scan(self, n: ti.i32, lengths: ti.template(), out: ti.template()) -> ti.i32:
+        # out[i] = lengths[0] + … + lengths[i−1]; returns the total
         out[0] = 0
         ti.loop_config(serialize=True)
         for i in range(n):
-            out[i + 1] = out[i] + cnt[i]
+            out[i + 1] = out[i] + lengths[i]
         return out[n]
 
     @ti.kernel
-    def _scatter(self, n: ti.i32, cf: ti.template(), ser: ti.template()):
+    def _scatter(self, n: ti.i32, fill: ti.template(), ser: ti.template()):
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
             if self.state.active[i] == 1:
-                slot = ti.atomic_add(cf[self.cell_of[i]], 1)
+                slot = ti.atomic_add(fill[self.cell_of[i]], 1)
                 self.sorted_ids[slot] = i
 
     @ti.func
@@ -219,11 +221,12 @@ class NeighborGrid:
         return near
 
     @ti.kernel
-    def _sweep(self, n: ti.i32, cs: ti.template(), L: ti.template(), K: ti.template(), ser: ti.template()):
+    def _sweep(self, n: ti.i32, cell_start: ti.template(), pool: ti.template(), row_cap: ti.template(),
+               ser: ti.template()):
         """The one pass over the cells: each particle's row (walls within the reach, then every
-        j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of K ids
-        and copied to ``L.tmp`` at a place reserved with an atomic cursor (the place does not
-        matter: the rows are put in particle order by :meth:`_expand`). Rows longer than K, or a
+        j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of ``row_cap`` ids
+        and copied to ``pool.sweep_keys`` at a place reserved with an atomic cursor (the place does not
+        matter: the rows are put in particle order by :meth:`_expand`). Rows longer than row_cap, or a
         pool too small for all, are only counted; the host then grows and sweeps again."""
         self.cursor[None] = 0
         self.needed[None] = 0
@@ -232,11 +235,11 @@ class NeighborGrid:
         for i in range(n):
             c = 0
             if self.state.active[i] == 1:
-                buf = ti.Vector([0] * K, dt=ti.i32)
+                buf = ti.Vector([0] * row_cap, dt=ti.i32)
                 pi = self.state.pos[i]
                 ri = self.state.radius[i]
                 for k in range(self.walls.count):
-                    buf[ti.min(c, K - 1)] = k - WALL_KEY
+                    buf[ti.min(c, row_cap - 1)] = k - WALL_KEY
                     c += self._wall_near(k, pi, ri)
                 w = c
                 ci = self.cell_coord(pi)
@@ -251,14 +254,14 @@ class NeighborGrid:
                     cz = ci[2] + dz
                     if 0 <= cy < d[1] and 0 <= cz < d[2]:
                         base = d[0] * (cy + d[1] * cz)
-                        for q in range(cs[base + x0], cs[base + x1 + 1]):
+                        for q in range(cell_start[base + x0], cell_start[base + x1 + 1]):
                             # branch-free: j > i is a coin toss the branch predictor loses
                             j = self.sorted_ids[q]
                             cut = ri + self.state.radius[j] + skin
                             near = (j > i) & ((self.state.pos[j] - pi).norm_sqr() < cut * cut)
-                            buf[ti.min(c, K - 1)] = j
+                            buf[ti.min(c, row_cap - 1)] = j
                             c += ti.select(near, 1, 0)
-                if c > K:  # rare: an atomic per particle on one shared line would cost more than the row
+                if c > row_cap:  # rare: an atomic per particle on one shared line would cost more than the row
                     ti.atomic_max(self.needed[None], c)
                 else:
                     # insertion sort of the partners by id: a fixed summation order
@@ -272,74 +275,74 @@ class NeighborGrid:
                             b -= 1
                         buf[b + 1] = key
                     at = ti.atomic_add(self.cursor[None], c)
-                    self.tpos[i] = at
-                    if at + c <= L.cap:
+                    self.sweep_at[i] = at
+                    if at + c <= pool.cap:
                         for a in range(c):
-                            L.tmp[at + a] = buf[a]
-            self.cnt[i] = c
+                            pool.sweep_keys[at + a] = buf[a]
+            self.row_len[i] = c
 
     @ti.kernel
-    def _compact(self, n: ti.i32, S: ti.template(), D: ti.template()) -> ti.i32:
-        """The histories to carry, from S's rows to the front of D in row order (``sstart`` their
+    def _compact(self, n: ti.i32, src: ti.template(), dst: ti.template()) -> ti.i32:
+        """The histories to carry, from ``src``'s rows to the front of ``dst`` in row order (``kept_start`` their
         row offsets); returns their count. Kept: a nonzero spring, owner and partner alive and not
         added since the last build, and the partner in the owner's new row (the sweep's, in
-        ``D.tmp``). Serial and forward, so that D may be S: entry p moves to a place <= p."""
+        ``dst.sweep_keys``). Serial and forward, so that ``dst`` may be ``src``: entry p moves to a place <= p."""
         h = 0
         ti.loop_config(serialize=True)
         for i in range(n):
-            self.sstart[i] = h
-            if self.state.active[i] == 1 and self.state.fresh[i] == 0:
-                a = self.tpos[i]
-                a1 = a + self.cnt[i]
-                for p in range(S.start[i], S.start[i + 1]):
-                    k = S.key[p]
-                    f = S.ft[p]
-                    m = S.mr[p]
+            self.kept_start[i] = h
+            if self.state.active[i] == 1 and self.state.added_since_build[i] == 0:
+                a = self.sweep_at[i]
+                a1 = a + self.row_len[i]
+                for p in range(src.start[i], src.start[i + 1]):
+                    k = src.key[p]
+                    f = src.ft[p]
+                    m = src.mr[p]
                     nz = 0
                     for d in ti.static(range(3)):
                         if f[d] != 0.0 or m[d] != 0.0:
                             nz = 1
                     if k >= 0:
-                        if self.state.active[k] == 0 or self.state.fresh[k] == 1:
+                        if self.state.active[k] == 0 or self.state.added_since_build[k] == 1:
                             nz = 0
-                    # both rows are sorted by key: one merge walk (tmp has a spare entry past any row)
-                    while a < a1 and D.tmp[a] < k:
+                    # both rows are sorted by key: one merge walk (sweep_keys has a spare entry past any row)
+                    while a < a1 and dst.sweep_keys[a] < k:
                         a += 1
-                    if nz == 1 and a < a1 and D.tmp[a] == k:
-                        D.key[h] = k
-                        D.ft[h] = f
-                        D.mr[h] = m
+                    if nz == 1 and a < a1 and dst.sweep_keys[a] == k:
+                        dst.key[h] = k
+                        dst.ft[h] = f
+                        dst.mr[h] = m
                         h += 1
-        self.sstart[n] = h
+        self.kept_start[n] = h
         return h
 
     @ti.kernel
-    def _expand(self, n: ti.i32, D: ti.template()):
-        """Write the new rows (keys from ``D.tmp``) at their CSR offsets, with the compacted
+    def _expand(self, n: ti.i32, dst: ti.template()):
+        """Write the new rows (keys from ``dst.sweep_keys``) at their CSR offsets, with the compacted
         histories merged in by key. Serial, last row first and each row from its end: the write
         to entry p comes after every read of a history at p or beyond (a row's histories are a
-        subset of its keys, and ``start[i] >= sstart[i]``)."""
+        subset of its keys, and ``start[i] >= kept_start[i]``)."""
         zero = ti.Vector([0.0, 0.0, 0.0])
         ti.loop_config(serialize=True)
         for r in range(n):
             i = n - 1 - r
-            q0 = self.sstart[i]
-            q = self.sstart[i + 1] - 1
-            s0 = D.start[i]
-            at = self.tpos[i] - s0  # scratch index of entry p: at + p
-            p = D.start[i + 1] - 1
+            q0 = self.kept_start[i]
+            q = self.kept_start[i + 1] - 1
+            s0 = dst.start[i]
+            at = self.sweep_at[i] - s0  # scratch index of entry p: at + p
+            p = dst.start[i + 1] - 1
             while p >= s0:
-                k = D.tmp[at + p]
+                k = dst.sweep_keys[at + p]
                 f = zero
                 m = zero
                 if q >= q0:
-                    if D.key[q] == k:
-                        f = D.ft[q]
-                        m = D.mr[q]
+                    if dst.key[q] == k:
+                        f = dst.ft[q]
+                        m = dst.mr[q]
                         q -= 1
-                D.key[p] = k
-                D.ft[p] = f
-                D.mr[p] = m
+                dst.key[p] = k
+                dst.ft[p] = f
+                dst.mr[p] = m
                 p -= 1
 
     @ti.kernel
@@ -348,7 +351,7 @@ class NeighborGrid:
             ti.loop_config(serialize=True)
         for i in range(n):
             self.state.pos_build[i] = self.state.pos[i]
-            self.state.fresh[i] = 0
+            self.state.added_since_build[i] = 0
 
     # -- host side -----------------------------------------------------------------------
     def build(self, r_max: float) -> None:
@@ -387,12 +390,12 @@ class NeighborGrid:
         self._scatter(n, self.cell_fill, self.serial)
         old = self.pool
         while True:
-            self._sweep(n, self.cell_start, self.pool, self.k_row, self.serial)
+            self._sweep(n, self.cell_start, self.pool, self.row_cap, self.serial)
             need, total = int(self.needed[None]), int(self.cursor[None])
-            if need <= self.k_row and total <= self.pool.cap:
+            if need <= self.row_cap and total <= self.pool.cap:
                 break
-            if need > self.k_row:  # a longer row than the local array holds: recompile, larger
-                self.k_row = 16 * int(math.ceil(1.25 * need / 16))
+            if need > self.row_cap:  # a longer row than the local array holds: recompile, larger
+                self.row_cap = 16 * int(math.ceil(1.25 * need / 16))
             if total > self.pool.cap:  # the histories are compacted from the old pool into the new
                 if self.pool is not old:
                     self.pool.destroy()
@@ -401,7 +404,7 @@ class NeighborGrid:
         self._compact(n, old, self.pool)
         if old is not self.pool:
             old.destroy()
-        self._scan(n, self.cnt, self.pool.start)
+        self._scan(n, self.row_len, self.pool.start)
         self._expand(n, self.pool)
         self._commit(n, self.serial)
         self.builds += 1
@@ -413,12 +416,12 @@ class NeighborGrid:
         if total > self.pool.cap:
             self.pool.destroy()
             self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
-        L = self.pool
+        pool = self.pool
         self.rows = len(start) - 1
-        s = np.full(L.n + 1, total, np.int32)
+        s = np.full(pool.n + 1, total, np.int32)
         s[: len(start)] = start
-        L.start.from_numpy(s)
-        for field, arr in ((L.key, key), (L.ft, ft), (L.mr, mr)):
+        pool.start.from_numpy(s)
+        for field, arr in ((pool.key, key), (pool.ft, ft), (pool.mr, mr)):
             full = np.zeros(field.shape + tuple(arr.shape[1:]), arr.dtype)
             full[:total] = arr[:total]
             field.from_numpy(full)
@@ -427,14 +430,32 @@ class NeighborGrid:
         """The owned rows of particles [0, high): start (high + 1), key, ft, mr (start[-1] entries).
 
         Particles at or past the last build's count (added since) have empty rows."""
-        L = self.pool
+        pool = self.pool
         rows = min(self.rows, high)
         start = np.empty(high + 1, np.int32)
-        start[: rows + 1] = L.start.to_numpy()[: rows + 1]
+        start[: rows + 1] = pool.start.to_numpy()[: rows + 1]
         start[rows + 1:] = start[rows]
         total = int(start[-1]) if high > 0 else 0
-        return {"start": start, "key": L.key.to_numpy()[:total], "ft": L.ft.to_numpy()[:total],
-                "mr": L.mr.to_numpy()[:total]}
+        return {"start": start, "key": pool.key.to_numpy()[:total], "ft": pool.ft.to_numpy()[:total],
+                "mr": pool.mr.to_numpy()[:total]}
+
+    @ti.kernel
+    def _touching_pairs(self, n: ti.i32, pool: ti.template()) -> ti.i32:
+        state = self.state
+        c = 0
+        for i in range(n):
+            if state.active[i] == 1:
+                for e in range(pool.start[i], pool.start[i + 1]):
+                    j = pool.key[e]
+                    if j >= 0:
+                        reach = state.radius[i] + state.radius[j]
+                        if state.active[j] == 1 and (state.pos[j] - state.pos[i]).norm() < reach:
+                            c += 1
+        return c
+
+    def contact_count(self) -> int:
+        """Number of touching particle pairs in the lists (built for the current state by the caller)."""
+        return int(self._touching_pairs(self.state.high, self.pool))
 
     def entry(self, i: int, j: int) -> int | None:
         """Pool index of the pair (i, j) (held by min(i, j)), or None (for tests)."""

@@ -600,7 +600,7 @@ def write_gif(frames, path, fps=10, subsample=1, colors=64, optimize=True):
 class FrameRecorder:
     """Collect rendered frames of a run (front view, optionally side by side with a side view).
 
-    Only the CLI uses it; the solver never renders.
+    The exchanger run (:mod:`sweeps.run`) uses it; nothing in the engine renders.
 
     Parameters
     ----------

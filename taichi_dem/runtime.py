@@ -80,10 +80,9 @@ def _pin(tids: set[int]) -> None:
     Only where execution="threads" is asked for, or weighed by execution="auto" (the probe pins
     first, whatever it then finds): left free, Linux may wake two workers on one core
     (wake-affine) and leave them there for milliseconds, and a worker spinning at a barrier then
-    holds the core its partner waits for (seen here: the same 10k-particle run took 1.3 or 2.4 ms
-    a step unpinned, 1.2-1.3 pinned). Not done for serial runs: two single-threaded tdem
-    processes would be pinned to the same core. Two multi-threaded tdem processes on one machine
-    do share their pinned cores.
+    holds the core its partner waits for, which can nearly double the time of a step. Not done
+    for serial runs: two single-threaded tdem processes would be pinned to the same core. Two
+    multi-threaded tdem processes on one machine do share their pinned cores.
     """
     if not tids or not hasattr(os, "sched_setaffinity"):
         return

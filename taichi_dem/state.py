@@ -2,7 +2,7 @@
 
 Bytes per particle (f32; f64 doubles the float part): position, velocity, angular velocity,
 force, torque, position at the last neighbour build: 6 × 12 = 72; radius, mass, inertia: 12;
-material, active, tag, fresh: 16. Total 100 B (f64: 184 B). Contact history is held by
+material, active, tag, added_since_build: 16. Total 100 B (f64: 184 B). Contact history is held by
 the pair pool of :mod:`taichi_dem.neighbors` (particle pairs and wall contacts alike).
 """
 
@@ -39,8 +39,9 @@ class ParticleState:
         self.force, self.torque = vec3.field(shape=n), vec3.field(shape=n)
         self.pos_build = vec3.field(shape=n)
         self.radius, self.mass, self.inertia = (ti.field(fp, shape=n) for _ in range(3))
-        self.material, self.active, self.tag, self.fresh = (ti.field(ti.i32, shape=n) for _ in range(4))
+        self.material, self.active, self.tag, self.added_since_build = (ti.field(ti.i32, shape=n) for _ in range(4))
         self.high = 0  # one past the highest slot ever used: kernels loop over [0, high)
+        self._first_nan, self._first_escape = ti.field(ti.i32, shape=()), ti.field(ti.i32, shape=())
 
     def active_mask(self) -> np.ndarray:
         return self.active.to_numpy()[: self.capacity].astype(bool)
@@ -84,7 +85,7 @@ class ParticleState:
             self.material[i] = material[k]
             self.tag[i] = tag[k]
             self.active[i] = 1
-            self.fresh[i] = 1
+            self.added_since_build[i] = 1
             self.force[i] = ti.Vector([0.0, 0.0, 0.0])
             self.torque[i] = ti.Vector([0.0, 0.0, 0.0])
 
@@ -129,6 +130,36 @@ class ParticleState:
             raise ConfigError(f"particle indices must be in [0, {self.capacity})")
         if len(idx):
             self._deactivate(idx)
+
+    @ti.kernel
+    def _scan(self, n: ti.i32, use_domain: ti.i32, lo: ti.types.vector(3, ti.f64), hi: ti.types.vector(3, ti.f64),
+              first_nan: ti.template(), first_escape: ti.template()):
+        for i in range(n):
+            if self.active[i] == 1:
+                p = self.pos[i]
+                v = self.vel[i]
+                w = self.omega[i]
+                bad = False
+                for d in ti.static(range(3)):
+                    if not (ti.abs(p[d]) < 1e30 and ti.abs(v[d]) < 1e30 and ti.abs(w[d]) < 1e30):
+                        bad = True  # NaN compares false
+                if bad:
+                    ti.atomic_min(first_nan[None], i)
+                elif use_domain == 1:
+                    for d in ti.static(range(3)):
+                        if p[d] < lo[d] or p[d] > hi[d]:
+                            ti.atomic_min(first_escape[None], i)
+
+    def first_bad(self, domain=None) -> tuple[int | None, int | None]:
+        """The lowest slot with a non-finite position, velocity or spin, and the lowest one outside
+        ``domain`` ((lo, hi) corners, or None: no bounds); None where there is none."""
+        self._first_nan[None] = self.capacity
+        self._first_escape[None] = self.capacity
+        use = domain is not None
+        lo, hi = domain if use else (np.zeros(3), np.zeros(3))
+        self._scan(self.high, int(use), lo, hi, self._first_nan, self._first_escape)
+        i_nan, i_out = int(self._first_nan[None]), int(self._first_escape[None])
+        return (i_nan if i_nan < self.capacity else None), (i_out if i_out < self.capacity else None)
 
     def to_numpy(self) -> dict[str, np.ndarray]:
         return {

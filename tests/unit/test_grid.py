@@ -35,7 +35,7 @@ def test_grid_equals_brute_force(n, ratio, box, skin_frac, seed, start_k):
     # deactivate a few: removed particles must not appear
     gone = idx[rng.random(n) < 0.1]
     sim.remove_particles(gone)
-    sim._setup()
+    sim.prepare()
     alive = np.setdiff1d(idx, gone)
     expect = {(int(alive[a]), int(alive[b])) for a, b in brute_force(pos[alive], rad[alive], skin)}
     assert sim.grid.pairs_numpy() == expect
@@ -51,13 +51,13 @@ def test_history_follows_partner_through_rebuilds():
     sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5)], gravity=(0, 0, 0), capacity=8,
                      skin=0.2 * r, precision="f64")
     sim.add_particles([[0, 0, 0], [0.1, 0, 0], [1.999 * r, 0, 0]], r, "m")  # 0 touches 2
-    sim._setup()
+    sim.prepare()
     a = entry(sim, 0, 2)
     sim.grid.pool.ft[a] = [0.0, 1.0, 2.0]
     sim.grid.pool.mr[a] = [0.0, 3.0, 4.0]
     # particle 1 moves next to 0: the sorted row becomes [1, 2] and the history must follow j = 2
     sim.particles.pos[1] = [-1.999 * r, 0, 0]
-    sim.grid.build(sim._r_max)
+    sim.grid.build(sim.r_max)
     assert entry(sim, 0, 1) == entry(sim, 0, 2) - 1
     a = entry(sim, 0, 2)
     assert np.array_equal(sim.grid.pool.ft[a].to_numpy(), [0.0, 1.0, 2.0])
@@ -66,7 +66,7 @@ def test_history_follows_partner_through_rebuilds():
     # a particle recycled into slot 2 is a new partner: its pair history starts from zero
     sim.remove_particles([2])
     sim.add_particles([[1.999 * r, 0, 0]], r, "m")
-    sim.grid.build(sim._r_max)
+    sim.grid.build(sim.r_max)
     assert not sim.grid.pool.ft[entry(sim, 0, 2)].to_numpy().any()
 
 
@@ -97,7 +97,7 @@ def test_pool_grows_and_keeps_history():
     assert np.abs(ft).max() > 0
     cap0 = sim.grid.pool.cap
     sim.add_particles(pos + [0.0, 0.0, 20 * r], r, "m")
-    sim.grid.build(sim._r_max)
+    sim.grid.build(sim.r_max)
     assert sim.grid.pool.cap > cap0 and sim.grid.grows >= 1
     assert np.array_equal(sim.grid.pool.ft[entry(sim, 0, 1)].to_numpy(), ft)
 
@@ -114,8 +114,8 @@ def test_long_rows_grow_the_sweep_buffer():
                      skin=0.002, precision="f64")
     sim.add_particles(pos, rad, "m")
     k0 = 32
-    sim._setup()
-    assert sim.grid.k_row > k0
+    sim.prepare()
+    assert sim.grid.row_cap > k0
     assert sim.grid.pairs_numpy() == brute_force(pos, rad, 0.002)
 
 
@@ -137,7 +137,7 @@ def test_wall_reach_boxes_skip_no_wall_within_reach():
     sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.3)], walls=walls, capacity=3000, skin=0.0015,
                      gravity=(0, 0, 0), precision="f32")
     sim.add_particles(rng.uniform(-0.005, 0.055, (3000, 3)), 0.001, "m")
-    sim._setup()
+    sim.prepare()
     g = sim.grid
 
     def wall_rows():
@@ -152,7 +152,7 @@ def test_wall_reach_boxes_skip_no_wall_within_reach():
     assert inside.mean() < 0.5  # the boxes do skip most particle-wall tests
     g.walls.reach_boxes = lambda m: (np.full((len(walls), 3), -1e30), np.full((len(walls), 3), 1e30))
     g._box_margin = None
-    g.build(sim._r_max)
+    g.build(sim.r_max)
     assert wall_rows() == boxed
     assert sum(len(w) for w in boxed) > 300  # many wall entries of every kind were compared
 
@@ -185,7 +185,7 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
                      gravity=(0, 0, 0), capacity=n, skin=0.5 * r, max_neighbors=1 if grow else 16,
                      precision="f64")
     sim.add_particles(pos, rng.uniform(0.8 * r, r, n), "m")
-    sim._setup()
+    sim.prepare()
     rows = sim.grid.rows_numpy(n)
     m = len(rows["key"])
     sim.grid.load_rows(rows["start"], rows["key"], rng.normal(size=(m, 3)), rng.normal(size=(m, 3)))
@@ -196,7 +196,7 @@ def test_build_carries_every_history_in_place(seed, shift, grow):
     gone = rng.choice(n, 20, replace=False)
     sim.remove_particles(gone)
     back = sim.add_particles(rng.uniform(0, 16 * r, (10, 3)), r, "m")  # into freed slots: fresh
-    sim.grid.build(sim._r_max)
+    sim.grid.build(sim.r_max)
     after = _histories(sim)
     alive = np.ones(n, bool)
     alive[gone] = False
@@ -233,15 +233,15 @@ def test_long_row_forces_are_hertz_for_every_partner():
     sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.5, 0.1)], gravity=(0, 0, 0), capacity=n + 1,
                      skin=0.0005, precision="f64")
     sim.add_particles(pos, np.r_[big, np.full(n, small)], "m")
-    sim._setup()
+    sim.prepare()
     rows = sim.grid.rows_numpy(1)
     assert list(rows["key"][: rows["start"][1]]) == list(range(1, n + 1))  # one row holds all 52
     pool = sim.grid.pool
     for j in np.nonzero(far)[0]:  # stale springs on the open contacts, across both blocks
         pool.ft[int(j)] = [1e-4, 2e-4, 0.0]
         pool.mr[int(j)] = [0.0, 0.0, 3e-7]
-    sim._forces_valid = False
-    sim._setup()  # forces again, zero history increment
+    sim.invalidate_forces()
+    sim.prepare()  # forces again, zero history increment
     f = sim.particles.force.to_numpy()[: n + 1]
     e_star = MAT.youngs_modulus / (2.0 * (1.0 - MAT.poisson ** 2))
     r_star = big * small / (big + small)

@@ -1,0 +1,79 @@
+"""The checkpoint file: the full state of a Simulation in one compressed ``.npz``.
+
+Keys: ``p_<field>`` every particle array over all slots (:data:`PARTICLE_FIELDS`); ``gates`` the
+slots' gate states; ``clock`` (time [s], steps); ``dt`` (NaN before the first run); ``high`` one past
+the highest slot used; ``r_max`` and ``r_min`` ((material id, smallest radius) rows) for the time step
+and skin; ``forces_valid`` whether the saved forces belong to the saved state; ``split`` the chunks
+(when current: a resumed run sums in the same order, so gives the same bits); ``nb_start``, ``nb_key``,
+``nb_ft``, ``nb_mr`` and ``skin`` the pair pool's rows with their contact histories (once the lists
+were built); ``x_<name>`` the caller's own arrays (``extra``).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from taichi_dem.errors import ConfigError
+
+PARTICLE_FIELDS = ("pos", "vel", "omega", "force", "torque", "pos_build", "radius", "mass", "inertia",
+                   "material", "active", "tag", "added_since_build")
+#: file keys of particle arrays written under another name before (read either way)
+_LEGACY_KEYS = {"added_since_build": "fresh"}
+
+
+@dataclass
+class Checkpoint:
+    """What a checkpoint file holds (see the module docstring for the meaning of each part)."""
+
+    particles: dict
+    gates: np.ndarray
+    time: float
+    steps: int
+    dt: float | None
+    high: int
+    r_max: float
+    r_min_by_material: dict
+    forces_valid: bool
+    split: np.ndarray | None = None
+    rows: dict | None = None
+    skin: float | None = None
+    extra: dict | None = None
+
+
+def write(path, c: Checkpoint) -> None:
+    """Write ``c`` to ``path`` (an .npz file)."""
+    a = {f"p_{k}": v for k, v in c.particles.items()}
+    a.update(gates=c.gates, clock=np.array([c.time, c.steps]), dt=np.array(np.nan if c.dt is None else c.dt),
+             high=np.array(c.high), r_max=np.array(c.r_max),
+             r_min=np.array([[m, r] for m, r in c.r_min_by_material.items()]).reshape(-1, 2),
+             forces_valid=np.array(c.forces_valid), **({} if c.split is None else {"split": c.split}))
+    if c.rows is not None:
+        a.update(nb_start=c.rows["start"], nb_key=c.rows["key"], nb_ft=c.rows["ft"], nb_mr=c.rows["mr"],
+                 skin=np.array(c.skin))
+    for k, v in (c.extra or {}).items():
+        a[f"x_{k}"] = np.asarray(v)
+    np.savez_compressed(path, **a)
+
+
+def read(path, capacity: int) -> Checkpoint:
+    """Read a checkpoint written for a Simulation of ``capacity`` slots."""
+    d = np.load(path)
+    if d["p_pos"].shape[0] != capacity:
+        raise ConfigError(f"checkpoint capacity {d['p_pos'].shape[0]} != Simulation capacity {capacity}")
+    if "nb_j" in d or "ws_id" in d:
+        raise ConfigError(f"{path} was written by an older tdem (fixed neighbour slots); rerun it")
+    def particle_array(k):
+        return d[f"p_{k}"] if f"p_{k}" in d or k not in _LEGACY_KEYS else d[f"p_{_LEGACY_KEYS[k]}"]
+
+    c = Checkpoint(particles={k: particle_array(k) for k in PARTICLE_FIELDS}, gates=d["gates"],
+                   time=float(d["clock"][0]), steps=int(d["clock"][1]),
+                   dt=float(d["dt"]) if np.isfinite(d["dt"]) else None, high=int(d["high"]),
+                   r_max=float(d["r_max"]), r_min_by_material={int(m): float(r) for m, r in d["r_min"]},
+                   # the saved forces, unless the run had added particles since it last evaluated them
+                   forces_valid=bool(d["forces_valid"]) if "forces_valid" in d else True,
+                   split=d["split"] if "split" in d else None,
+                   extra={k[2:]: d[k] for k in d.files if k.startswith("x_")})
+    if "nb_key" in d:
+        c.rows = {"start": d["nb_start"], "key": d["nb_key"], "ft": d["nb_ft"], "mr": d["nb_mr"]}
+        c.skin = float(d["skin"])
+    return c
