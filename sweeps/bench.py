@@ -45,17 +45,13 @@ def _timed(fn, reps):
 
 
 def _phase_times(sim, reps=20) -> dict:
-    n, L, dt = sim.particles.high, sim.grid.pool, sim.dt
-    step = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 0, 1.0, 1.0), reps)
-    forces = _timed(lambda: sim._step_parallel(n, L, dt, sim.time, 1, 1.0, 1.0), reps)
-    walls = _timed(lambda: sim._profile_part(n, L, dt, "walls"), reps)
-    build = _timed(sim._build, max(3, reps // 4))  # as a run builds
-    L = sim.grid.pool  # a build may have grown the pool
+    step = _timed(lambda: sim.time_phase("step"), reps)
+    forces = _timed(lambda: sim.time_phase("forces"), reps)
+    walls = _timed(lambda: sim.time_phase("walls"), reps)
+    build = _timed(lambda: sim.time_phase("build"), max(3, reps // 4))  # as a run builds
     # the multi-step kernel of the run's own mode, 10 steps a launch (no early stop; timing only)
-    if sim.execution == "serial":
-        multi = _timed(lambda: sim._steps_serial(n, L, dt, sim.time, 10, 1e9, 0), max(2, reps // 4)) / 10
-    elif sim.execution == "threads":
-        multi = _timed(lambda: sim._steps_threads(n, L, dt, sim.time, 10, 1e9, sim.n_threads), max(2, reps // 4)) / 10
+    if sim.execution in ("serial", "threads"):
+        multi = _timed(lambda: sim.time_phase("multi", steps=10), max(2, reps // 4)) / 10
     else:
         multi = step
     return {"step_multi_ms": 1e3 * multi, "step_ms": 1e3 * step, "forces_ms": 1e3 * forces, "walls_ms": 1e3 * walls,
@@ -81,22 +77,19 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     out = tempfile.mkdtemp(prefix=f"tdem-bench-{case}-")
     t0 = time.perf_counter()
     r = ExchangerRun(cfg, out)
-    r._t_start = time.perf_counter()
     sim = r.sim
-    r._add(r.lattice_points(r.g.height + r.headroom - 2 * r.r_max))
+    r.add_lattice()
     sim.run(steps=1)
     compile_s = time.perf_counter() - t0
-    r._advance_phase(settle_s, "fill")
-    r._strike_off()
-    sim.set_gate("outlet", True)
-    r.st.t_open = sim.time
-    r.st.last_discharge_t = sim.time
-    r._advance_phase(flow_s, "discharge")
+    r.advance(settle_s, "fill")
+    r.strike_off()
+    r.open_outlet()
+    r.advance(flow_s, "discharge")
     # timed window: steps in chunks of the recycle interval; recycling itself is not timed, the
     # sort by cell (every sort_interval_s, as in a run) is: it is part of the engine's work, as
     # LIGGGHTS' atom sort is part of its loop
     chunk = max(1, int(round(cfg.run.recycle_interval_s / sim.dt)))
-    m0, t_sim0 = r.st.discharged_mass, sim.time
+    m0, t_sim0 = r.bookkeeping.discharged_mass, sim.time
     builds0, sorts0 = sim.grid.builds, r.sorts
     timed = 0.0
     done = 0
@@ -105,26 +98,26 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     while done < steps:
         k = min(chunk, steps - done)
         n_before = sim.particles.count()
-        m_before = r.st.discharged_mass
+        m_before = r.bookkeeping.discharged_mass
         t1 = time.perf_counter()
         sim.run(steps=k)
         timed += time.perf_counter() - t1
         done += k
         counts.append(n_before)
-        r._collect_discharge()
-        chunk_mass.append((r.st.discharged_mass - m_before, k * sim.dt))
+        r.collect_discharge()
+        chunk_mass.append((r.bookkeeping.discharged_mass - m_before, k * sim.dt))
         if cfg.run.sort_interval_s > 0 and sim.time - r.t_sorted >= cfg.run.sort_interval_s - 0.5 * sim.dt:
             t1 = time.perf_counter()
-            r._sort()  # before recycling, as a run does
+            r.sort_by_cell()  # before recycling, as a run does
             timed += time.perf_counter() - t1
-        r._recycle()
+        r.recycle()
     t_window = sim.time - t_sim0
-    q = 1e3 * (r.st.discharged_mass - m0) / t_window
+    q = 1e3 * (r.bookkeeping.discharged_mass - m0) / t_window
     rates = np.array([1e3 * m / t for m, t in chunk_mass])
     nb = min(10, len(rates))
     q_err = float(np.std([b.mean() for b in np.array_split(rates, nb)], ddof=1) / math.sqrt(nb)) if nb > 1 else math.nan
     n_mean = float(np.mean(counts))
-    t_sample = _timed(r._sample, 3)
+    t_sample = _timed(r.sample, 3)
     state = _state_figures(sim)  # before the phase timings, which step the state on
     phases = _phase_times(sim)
     phases["sensors_ms_per_step"] = 1e3 * t_sample / max(1, round(cfg.output.sensor_interval_s / sim.dt))

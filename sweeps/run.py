@@ -15,6 +15,7 @@ import math
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -69,6 +70,18 @@ class FreeSpace:
         zs = np.arange(z0 + h / 2, z1, h)
         x, z = np.meshgrid(xs, zs)
         return float(self.clearance(x, z, 0.0).sum() * h * h * self.g.depth)
+
+
+class Sample(NamedTuple):
+    """The particles at the last sensor sample, by slot (for displacement velocities)."""
+
+    t: float
+    position: np.ndarray
+    generation: np.ndarray
+    active: np.ndarray
+
+    def renumbered(self, perm: np.ndarray) -> "Sample":
+        return Sample(self.t, self.position[perm], self.generation[perm], self.active[perm])
 
 
 @dataclass
@@ -136,19 +149,28 @@ class ExchangerRun:
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
                               domain=self.domain, check_interval=200, execution=cfg.run.execution)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
-        self.st = RunState()
-        self.st.t_insert = np.zeros(self.capacity)
-        self.st.generation = np.zeros(self.capacity, np.int64)
-        self.st.recycled = np.zeros(self.capacity, bool)
+        self.bookkeeping = RunState()
+        self.bookkeeping.t_insert = np.zeros(self.capacity)
+        self.bookkeeping.generation = np.zeros(self.capacity, np.int64)
+        self.bookkeeping.recycled = np.zeros(self.capacity, bool)
         self.rows: list[dict] = []
         self.timings = {"fill_s": 0.0, "discharge_s": 0.0, "output_s": 0.0}
         self.sorts = 0  # sorts by cell so far, the last at sim time t_sorted
         self.t_sorted = 0.0
+        self._t_start = _time.perf_counter()  # wall clock of the run's outputs (execute() restarts it)
         self.status = "running"
         self.message = ""
-        self._prev = None
+        self.last_sample: Sample | None = None  # the particles at the last sensor sample
+        self._samplers: list = []
+        self._interval_mass = 0.0  # discharged since the last sample [kg]
         self._recorder = None
         self._csv = None
+
+    def add_sampler(self, fn) -> None:
+        """Call ``fn(t_s, phase, position, velocity, radius)`` at every sensor sample after the first,
+        with the particles present (and not recycled) over the whole sensor interval and their
+        displacement velocities over it [m/s] (what the area velocities are measured from)."""
+        self._samplers.append(fn)
 
     # ------------------------------------------------------------------ filling
     def _estimate_capacity(self) -> int:
@@ -192,14 +214,25 @@ class ExchangerRun:
         t_end = self.cfg.run.settle_s
         if self.cfg.run.fill == "lattice":
             if not resumed:
-                self._add(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
-            self._advance_phase(max(0.0, t_end - self.sim.time), "fill")
+                self.add_lattice()
+            self.advance(max(0.0, t_end - self.sim.time), "fill")
         else:
             while self.sim.time < t_end - 1e-12 and self.status == "running":
                 self._insert_top(10**9, velocity=-0.5)
-                self._advance_phase(min(0.02, t_end - self.sim.time), "fill")
-        self._strike_off()
+                self.advance(min(0.02, t_end - self.sim.time), "fill")
+        self.strike_off()
         self._top_up()
+
+    def add_lattice(self) -> np.ndarray:
+        """Fill the fluid space with a jittered lattice up to the top of the side walls; the slots."""
+        return self._add(self.lattice_points(self.g.height + self.headroom - 2 * self.r_max))
+
+    def open_outlet(self) -> None:
+        """Open the gate of the slot: the discharge starts now."""
+        self.sim.set_gate("outlet", True)
+        self.bookkeeping.t_open = self.sim.time
+        self.bookkeeping.last_discharge_t = self.sim.time
+        self.bookkeeping.phase = "discharge"
 
     def _top_up(self, rounds: int = 8, settle_s: float = 0.04):
         """Fill the top layer until the bed reaches the rim (a settled lattice can end below it,
@@ -209,10 +242,10 @@ class ExchangerRun:
             n = self._insert_top(10**9)
             if n <= 0.002 * self.sim.particles.count():
                 break
-            self._advance_phase(settle_s, "fill")
-            self._strike_off()
+            self.advance(settle_s, "fill")
+            self.strike_off()
 
-    def _strike_off(self):
+    def strike_off(self):
         """Remove particles above the rim (z > height), like levelling a filled beaker."""
         s = self.sim.state()
         over = np.flatnonzero(s["active"] & (s["position"][:, 2] > self.g.height - self.r))
@@ -225,9 +258,9 @@ class ExchangerRun:
         rad = self._radii(len(pts))
         tag = self._bands(pts[:, 2]) if not recycled else np.full(len(pts), BAND_COUNT - 1)
         idx = self.sim.add_particles(pts, rad, "particle", velocity=[0, 0, velocity], tag=tag)
-        self.st.t_insert[idx] = self.sim.time
-        self.st.generation[idx] += 1
-        self.st.recycled[idx] = recycled
+        self.bookkeeping.t_insert[idx] = self.sim.time
+        self.bookkeeping.generation[idx] += 1
+        self.bookkeeping.recycled[idx] = recycled
         return idx
 
     def _insert_top(self, n, velocity=0.0, recycled=False) -> int:
@@ -282,14 +315,13 @@ class ExchangerRun:
         return len(placed)
 
     # ------------------------------------------------------------------ running
-    def _advance_phase(self, duration, phase):
+    def advance(self, duration, phase):
         """Advance ``duration`` seconds in chunks between sensor/frame/recycle events."""
         sim = self.sim
-        cfg = self.cfg
         t_end = sim.time + duration
-        self.st.phase = phase
+        self.bookkeeping.phase = phase
         while sim.time < t_end - 0.5 * sim.dt if sim.dt else sim.time < t_end:
-            sim._setup()
+            sim.prepare()  # dt is fixed at the first run
             dt = sim.dt
             t_next = min(t_end, self._next_event())
             steps = max(1, int(round((t_next - sim.time) / dt)))
@@ -302,7 +334,6 @@ class ExchangerRun:
                                  info=f"N={sim.particles.count():,}  Q={self._q_so_far():.1f} g/s")
             if self.status == "jammed":
                 return
-        del cfg
 
     _bar = None
     _task = None
@@ -311,9 +342,9 @@ class ExchangerRun:
         return self.sim.time
 
     def _q_so_far(self):
-        if self.st.t_open is None or self.sim.time <= self.st.t_open:
+        if self.bookkeeping.t_open is None or self.sim.time <= self.bookkeeping.t_open:
             return 0.0
-        return 1e3 * self.st.discharged_mass / (self.sim.time - self.st.t_open)
+        return 1e3 * self.bookkeeping.discharged_mass / (self.sim.time - self.bookkeeping.t_open)
 
     def _next_event(self):
         o = self.cfg.output
@@ -325,7 +356,7 @@ class ExchangerRun:
             cands.append(self._next_multiple(t, o.vtk_interval_s))
         if o.checkpoint_interval_s > 0:
             cands.append(self._next_multiple(t, o.checkpoint_interval_s))
-        if self.st.phase == "discharge":
+        if self.bookkeeping.phase == "discharge":
             cands.append(self._next_multiple(t, self.cfg.run.recycle_interval_s))
         if self.cfg.run.sort_interval_s > 0:
             cands.append(self._next_multiple(t, self.cfg.run.sort_interval_s))
@@ -345,16 +376,16 @@ class ExchangerRun:
     def _events(self):
         sim, o = self.sim, self.cfg.output
         t, dt = sim.time, sim.dt
-        self._collect_discharge()
+        self.collect_discharge()
         # sort before recycling: the re-inserted particles take the free slots after the sorted ones
         # (they enter at the top, the end of the cell order); each of the two builds its lists
         if self._due(t, self.cfg.run.sort_interval_s, dt):
-            self._sort()
-        if self.st.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
-            self._recycle()
+            self.sort_by_cell()
+        if self.bookkeeping.phase == "discharge" and self._due(t, self.cfg.run.recycle_interval_s, dt):
+            self.recycle()
         t0 = _time.perf_counter()
         if self._due(t, o.sensor_interval_s, dt):
-            self._sample()
+            self.sample()
         if self._due(t, o.frame_interval_s, dt):
             self._frame()
         if self._due(t, o.vtk_interval_s, dt):
@@ -363,10 +394,12 @@ class ExchangerRun:
             self.checkpoint()
         self.timings["output_s"] += _time.perf_counter() - t0
 
-    def _collect_discharge(self):
+    def collect_discharge(self):
+        """Book the particles discharged since the last call (mass, residence times, pending recycles);
+        a run with no discharge for ``run.jam_time_s`` after opening is jammed."""
         rec = self.sim.discharged()
         if len(rec):
-            st = self.st
+            st = self.bookkeeping
             st.discharged_mass += float(rec["mass"].sum())
             st.discharged_count += len(rec)
             st.last_discharge_t = float(rec["time"].max())
@@ -374,56 +407,62 @@ class ExchangerRun:
             st.residence += res[~st.recycled[rec["id"]]].tolist()
             st.residence_recycled += res[st.recycled[rec["id"]]].tolist()
             st.pending += len(rec)
-            self._interval_mass = getattr(self, "_interval_mass", 0.0) + float(rec["mass"].sum())
-        if (self.st.phase == "discharge" and self.st.t_open is not None
-                and self.sim.time - max(self.st.last_discharge_t, self.st.t_open) > self.cfg.run.jam_time_s):
+            self._interval_mass += float(rec["mass"].sum())
+        book = self.bookkeeping
+        if (book.phase == "discharge" and book.t_open is not None
+                and self.sim.time - max(book.last_discharge_t, book.t_open) > self.cfg.run.jam_time_s):
             self.status = "jammed"
             self.message = (f"no particle left through the outlet for {self.cfg.run.jam_time_s} s "
                             f"(t = {self.sim.time:.3f} s): the outlet jammed")
 
-    def _recycle(self):
-        if self.cfg.run.recycle and self.st.pending > 0:
-            self.st.pending -= self._insert_top(self.st.pending, recycled=True)
+    def recycle(self):
+        """Re-insert the discharged particles at the top (``run.recycle``), as many as fit."""
+        if self.cfg.run.recycle and self.bookkeeping.pending > 0:
+            self.bookkeeping.pending -= self._insert_top(self.bookkeeping.pending, recycled=True)
 
-    def _sort(self):
+    def sort_by_cell(self):
         """Renumber the particles by grid cell (:meth:`Simulation.sort_by_cell`); the run's arrays
         indexed by slot follow."""
         t0 = _time.perf_counter()
         perm = self.sim.sort_by_cell()
-        st = self.st
+        st = self.bookkeeping
         st.t_insert, st.generation, st.recycled = st.t_insert[perm], st.generation[perm], st.recycled[perm]
-        if self._prev is not None:
-            t_prev, pos_prev, gen_prev, act_prev = self._prev
-            self._prev = (t_prev, pos_prev[perm], gen_prev[perm], act_prev[perm])
+        if self.last_sample is not None:
+            self.last_sample = self.last_sample.renumbered(perm)
         self.timings["sort_s"] = self.timings.get("sort_s", 0.0) + _time.perf_counter() - t0
         self.sorts += 1
         self.t_sorted = self.sim.time
 
-    def _sample(self):
+    def sample(self):
+        """One row of ``timeseries.csv``: counts, mass flow, kinetic energy, area velocities."""
         s = self.sim.state()
         a = s["active"]
         t = self.sim.time
-        gen = self.st.generation
-        if self._prev is not None and t > self._prev[0]:
-            t_prev, pos_prev, gen_prev, act_prev = self._prev
-            both = a & act_prev & (gen == gen_prev)
-            v = (s["position"] - pos_prev) / (t - t_prev)
+        gen = self.bookkeeping.generation
+        last = self.last_sample
+        tracked = last is not None and t > last.t
+        if tracked:
+            both = a & last.active & (gen == last.generation)
+            v = (s["position"] - last.position) / (t - last.t)
         else:
             both = a
             v = s["velocity"]
-        self._prev = (t, s["position"].copy(), gen.copy(), a.copy())
+        self.last_sample = Sample(t, s["position"].copy(), gen.copy(), a.copy())
         pos, rad, vel = s["position"][both], s["radius"][both], v[both]
+        if tracked:
+            for fn in self._samplers:
+                fn(t, self.bookkeeping.phase, pos, vel, rad)
         av = area_velocities(pos, vel, rad, self.areas, self.g.depth)
-        interval_mass = getattr(self, "_interval_mass", 0.0)
+        interval_mass = self._interval_mass
         self._interval_mass = 0.0
         dt_s = self.cfg.output.sensor_interval_s
         row = {
             "t_s": round(t, 9),
-            "phase": self.st.phase,
-            "gate_open": int(self.st.t_open is not None),
+            "phase": self.bookkeeping.phase,
+            "gate_open": int(self.bookkeeping.t_open is not None),
             "n_particles": int(a.sum()),
-            "discharged_g": 1e3 * self.st.discharged_mass,
-            "mass_flow_gps": 1e3 * interval_mass / dt_s if self.st.phase == "discharge" else 0.0,
+            "discharged_g": 1e3 * self.bookkeeping.discharged_mass,
+            "mass_flow_gps": 1e3 * interval_mass / dt_s if self.bookkeeping.phase == "discharge" else 0.0,
             "kinetic_energy_j": self.sim.kinetic_energy(),
         }
         for k in SERIES_AREAS:
@@ -512,15 +551,12 @@ class ExchangerRun:
             self._bar = bar
             self._task = bar.add_task(self.g.name, total=self.cfg.run.settle_s + self.cfg.run.discharge_s, info="")
         try:
-            if self.st.phase == "fill":
+            if self.bookkeeping.phase == "fill":
                 self.fill(resumed=resume)
                 self.fill_state = self._bed_state()
-                self.sim.set_gate("outlet", True)
-                self.st.t_open = self.sim.time
-                self.st.last_discharge_t = self.sim.time
-                self.st.phase = "discharge"
+                self.open_outlet()
             if self.status == "running":
-                self._advance_phase(max(0.0, self.st.t_open + self.cfg.run.discharge_s - self.sim.time), "discharge")
+                self.advance(max(0.0, self.bookkeeping.t_open + self.cfg.run.discharge_s - self.sim.time), "discharge")
             if self.status == "running":
                 self.status = "ok"
         except KeyboardInterrupt:
@@ -556,7 +592,7 @@ class ExchangerRun:
         k = mser_truncation(q)
         steady = rows[k:]
         out = {"detected": True, "start_s": steady[0]["t_s"], "end_s": steady[-1]["t_s"], "samples": len(steady),
-               "start_after_opening_s": steady[0]["t_s"] - (self.st.t_open or 0.0)}
+               "start_after_opening_s": steady[0]["t_s"] - (self.bookkeeping.t_open or 0.0)}
         m, e, n = batch_mean([r["mass_flow_gps"] for r in steady])
         out["mass_flow_gps"] = {"mean": m, "stderr": e}
         m, e, n = batch_mean([r["n_particles"] for r in steady])
@@ -587,7 +623,6 @@ class ExchangerRun:
         except Exception as e:  # a broken state must not hide the summary
             ckpt = None
             self.message += f" (checkpoint not written: {e})"
-        res = np.array(self.st.residence_recycled or self.st.residence)
 
         def stats(x):
             x = np.asarray(x)
@@ -597,6 +632,7 @@ class ExchangerRun:
                     "p10_s": float(np.percentile(x, 10)), "p90_s": float(np.percentile(x, 90))}
 
         bed = self._bed_state() if self.sim.dt is not None else {}
+        book = self.bookkeeping
         summary = {
             "tdem_version": __version__,
             "status": self.status,
@@ -611,21 +647,20 @@ class ExchangerRun:
                            "neighbor_builds": self.sim.grid.builds if self.sim.grid else 0},
             "fill": getattr(self, "fill_state", None),
             "end": bed,
-            "discharge": {"opened_at_s": self.st.t_open, "discharged_g": 1e3 * self.st.discharged_mass,
-                          "discharged_particles": self.st.discharged_count},
+            "discharge": {"opened_at_s": book.t_open, "discharged_g": 1e3 * book.discharged_mass,
+                          "discharged_particles": book.discharged_count},
             "steady": self.steady_stats(),
-            "residence_time": {"recycled": stats(self.st.residence_recycled), "initial": stats(self.st.residence)},
+            "residence_time": {"recycled": stats(book.residence_recycled), "initial": stats(book.residence)},
             "outputs": {"timeseries": "timeseries.csv", "gif": gif.name if gif else None,
                         "checkpoint": ckpt.name if ckpt else None},
             "timings_s": {**{k: round(v, 3) for k, v in self.timings.items()},
                           "total": round(_time.perf_counter() - self._t_start, 3)},
         }
-        del res
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
         return summary
 
     def _host_state(self) -> dict:
-        st = self.st
+        st = self.bookkeeping
         scalars = {"phase": st.phase, "t_open": st.t_open, "pending": st.pending,
                    "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
                    "last_discharge_t": st.last_discharge_t, "rng": self.rng.bit_generator.state,
@@ -647,7 +682,7 @@ class ExchangerRun:
         if not path.exists():
             raise ConfigError(f"cannot resume: no checkpoint.npz in {self.out}")
         x = self.sim.load_checkpoint(path)
-        st = self.st
+        st = self.bookkeeping
         st.t_insert, st.generation, st.recycled = x["t_insert"], x["generation"], x["recycled"].astype(bool)
         st.residence, st.residence_recycled = x["residence"].tolist(), x["residence_recycled"].tolist()
         h = json.loads(str(x["host_json"]))

@@ -408,43 +408,27 @@ def _geometry_arg(geom, out: Path) -> str:
 
 def _preset_outlet_mm(geom: str) -> float:
     """The nominal outlet width [mm] of a geometry preset name or geometry file."""
-    import tomllib
+    from sweeps.config import read_toml
 
     p = Path(geom)
     if not p.suffix:
         p = Path(__file__).resolve().parents[2] / "assets" / "exchanger" / f"{geom}.toml"
-    return float(tomllib.loads(p.read_text())["outlet_width_mm"])
+    return float(read_toml(p, ValueError, "geometry file")["outlet_width_mm"])
 
 
-def _box_run_class():
-    from sweeps.run import ExchangerRun
+def _box_sampler(boxes, depth: float, rows: list):
+    """A sampler for :meth:`sweeps.run.ExchangerRun.add_sampler` that records the downward velocities in
+    explicit x–z boxes, measured as the run measures its areas, one row per sample."""
     from sweeps.sensors import area_velocities
 
-    class BoxRun(ExchangerRun):
-        """An exchanger run that also records downward velocities in explicit x–z boxes."""
+    def sample(t, phase, pos, vel, rad):
+        av = area_velocities(pos, vel, rad, boxes, depth)
+        row = {"t_s": t, "phase": phase}
+        for name, (vw, _, vb, _) in av.items():
+            row[f"{name}_wall"], row[f"{name}_bulk"] = vw, vb
+        rows.append(row)
 
-        def __init__(self, cfg, out_dir, boxes):
-            super().__init__(cfg, out_dir)
-            self.boxes = boxes
-            self.box_rows: list[dict] = []
-
-        def _sample(self):
-            prev = self._prev
-            super()._sample()
-            if prev is None:
-                return
-            t, pos, gen, act = self._prev
-            t0, pos0, gen0, act0 = prev
-            both = act & act0 & (gen == gen0)
-            v = (pos - pos0) / (t - t0)
-            rad = self.sim.particles.radius.to_numpy()
-            av = area_velocities(pos[both], v[both], rad[both], self.boxes, self.g.depth)
-            row = {"t_s": t, "phase": self.st.phase}
-            for name, (vw, _, vb, _) in av.items():
-                row[f"{name}_wall"], row[f"{name}_bulk"] = vw, vb
-            self.box_rows.append(row)
-
-    return BoxRun
+    return sample
 
 
 def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
@@ -456,7 +440,7 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
     fills (lattice), opens the slot with recycling and reads the summary's steady-state means (MSER-5 window,
     batch means): mass flow [kg/s], area velocities a–d in the wall or bulk layer [m/s, downward positive],
     particles retained. Velocity observables with an explicit box (``x_mm``, ``z_mm``) are measured the same
-    way (displacement velocities over the sensor interval, same window) by a subclass that samples the boxes.
+    way (displacement velocities over the sensor interval, same window) by a sampler added to the run.
     A jammed outlet gives mass flow 0 and NaN velocities; ``discharge_jammed`` is 1.
 
     Sizes: ``full`` — the apparatus, 0.6 s settling, ``discharge_s`` (default 5 s) of discharge; on 2 CPU
@@ -470,7 +454,7 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
     """
     _check_size(size)
     from sweeps.config import RunConfig, from_dict
-    from sweeps.run import run_exchanger
+    from sweeps.run import ExchangerRun
     from sweeps.sensors import AreaBox, batch_mean
     from taichi_dem import runtime
 
@@ -500,11 +484,11 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
         cfg = from_dict(RunConfig, {"run": run, "output": {"frame_interval_s": 0.0}})
         cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=cfg.materials, output=cfg.output)
         runtime.reset()
+        runner = ExchangerRun(cfg, out)
+        box_rows: list[dict] = []
         if boxes:
-            runner = _box_run_class()(cfg, out, boxes)
-            summary = runner.execute()
-        else:
-            runner, summary = None, run_exchanger(cfg, out)
+            runner.add_sampler(_box_sampler(boxes, runner.g.depth, box_rows))
+        summary = runner.execute()
         runtime.reset()
     finally:
         if tmp is not None:
@@ -534,7 +518,7 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
             if "x_mm" in q:
                 col = f"box{k_box}_{q['layer']}"
                 k_box += 1
-                rows = [rw[col] for rw in (runner.box_rows if runner else [])
+                rows = [rw[col] for rw in box_rows
                         if rw["phase"] == "discharge" and ok and rw["t_s"] >= st["start_s"] - 1e-9]
                 bm = batch_mean(rows) if rows else (math.nan, math.nan, 0)
                 res[q["name"]] = 1e-3 * bm[0]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sweeps.config import load_config
-from sweeps.run import ExchangerRun, run_exchanger
+from sweeps.run import ExchangerRun, Sample, run_exchanger
 
 #: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
 #: standard errors of the two short runs) when the stiffness is quadrupled.
@@ -72,27 +72,27 @@ def test_sort_keeps_run_arrays_with_their_particles(tmp_path):
     r = ExchangerRun(mini(settle_s=0.1, discharge_s=0.15, sort_interval_s=0.05), tmp_path / "s")
     r.execute()
     assert r.sorts >= 5 and r.t_sorted > 0.2  # every 0.05 s of the fill and the discharge
-    st = r.st
+    st = r.bookkeeping
     st.t_insert = np.arange(r.capacity, dtype=float)  # a distinct value per slot: it reads back the permutation
     before = r.sim.state()
     slots = np.arange(r.capacity)
-    r._prev = (r.sim.time, before["position"].copy(), slots.copy(), slots % 3 == 0)
+    r.last_sample = Sample(r.sim.time, before["position"].copy(), slots.copy(), slots % 3 == 0)
     gen, rec = st.generation.copy(), st.recycled.copy()
-    r._sort()
+    r.sort_by_cell()
     perm = st.t_insert.astype(int)
     assert sorted(perm) == list(range(r.capacity)) and not np.array_equal(perm, np.arange(r.capacity))
     after = r.sim.state()
     np.testing.assert_array_equal(after["position"], before["position"][perm])
     np.testing.assert_array_equal(st.generation, gen[perm])
     np.testing.assert_array_equal(st.recycled, rec[perm])
-    np.testing.assert_array_equal(r._prev[1], before["position"][perm])
-    np.testing.assert_array_equal(r._prev[2], perm)
-    np.testing.assert_array_equal(r._prev[3], perm % 3 == 0)
+    np.testing.assert_array_equal(r.last_sample.position, before["position"][perm])
+    np.testing.assert_array_equal(r.last_sample.generation, perm)
+    np.testing.assert_array_equal(r.last_sample.active, perm % 3 == 0)
 
 
 def test_interrupt_keeps_outputs(tmp_path, monkeypatch):
     calls = {"n": 0}
-    original = ExchangerRun._sample
+    original = ExchangerRun.sample
 
     def sample_then_interrupt(self):
         original(self)
@@ -100,7 +100,7 @@ def test_interrupt_keeps_outputs(tmp_path, monkeypatch):
         if calls["n"] == 8:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(ExchangerRun, "_sample", sample_then_interrupt)
+    monkeypatch.setattr(ExchangerRun, "sample", sample_then_interrupt)
     out = tmp_path / "i"
     s = run_exchanger(mini().replace(output={"frame_interval_s": 0.05}), out)
     assert s["status"] == "interrupted"
