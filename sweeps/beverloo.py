@@ -5,14 +5,18 @@ Kinematics of Granular Materials*, 1992, §10)::
 
     W = C ρ_b √g (L − k d)(b − k d)^{3/2}
 
-C (discharge coefficient) and k (empty-annulus factor, typically 1.3–2.9) are fitted by
-least squares over the flowing widths; uncertainties from the covariance of the fit,
-weighted by the runs' standard errors when given.
+C (discharge coefficient) and k (empty-annulus factor, typically 1.3–2.9) are fitted by weighted
+least squares over the flowing widths (``scipy.optimize.curve_fit``, bounded so that every fitted
+width stays above k d), weighted by the runs' standard errors when given; the uncertainties are
+the square roots of the fit's covariance, scaled by χ²/dof.
 """
 
 import math
 
 import numpy as np
+
+#: largest empty-annulus factor searched (above the 1.3–2.9 of the literature)
+K_MAX = 4.0
 
 
 def slot_flow(b, L, d, rho_b, C, k, g=9.81):
@@ -24,8 +28,11 @@ def slot_flow(b, L, d, rho_b, C, k, g=9.81):
 def fit_slot(widths, flows, L, d, rho_b, errors=None, g=9.81) -> dict:
     """Fit C and k to (width [m], mass flow [kg/s]) points; needs three or more flowing widths.
 
-    Returns {"ok", "C", "C_err", "k", "k_err", "residuals", "reason"}.
+    Returns {"ok", "C", "C_err", "k", "k_err", "residuals_kg_s", "chi2", "dof"}, or {"ok": False,
+    "reason"} when there are too few flowing widths.
     """
+    from scipy.optimize import curve_fit
+
     b = np.asarray(widths, float)
     w = np.asarray(flows, float)
     keep = np.isfinite(w) & (w > 0)
@@ -34,34 +41,20 @@ def fit_slot(widths, flows, L, d, rho_b, errors=None, g=9.81) -> dict:
     b, w = b[keep], w[keep]
     sig = np.asarray(errors, float)[keep] if errors is not None else np.full(len(w), np.nan)
     sig = np.where(np.isfinite(sig) & (sig > 0), sig, max(1e-12, 0.05 * float(np.mean(w))))
-    # grid over k (the model is linear in C for fixed k), then refine
-    best = None
-    for k in np.linspace(0.0, min(4.0, 0.999 * b.min() / d), 801):
-        f = slot_flow(b, L, d, rho_b, 1.0, k, g)
-        if np.any(f <= 0):
-            continue
-        wt = 1 / sig**2
-        c = np.sum(wt * f * w) / np.sum(wt * f * f)
-        chi2 = np.sum(wt * (w - c * f) ** 2)
-        if best is None or chi2 < best[0]:
-            best = (chi2, c, k)
-    if best is None:
-        return {"ok": False, "reason": "no k keeps every fitted width above k d"}
-    chi2, c, k = best
-    # covariance from the Jacobian at the optimum
-    eps = 1e-6
+    k_hi = min(K_MAX, 0.999 * b.min() / d)
 
-    def model(cc, kk):
-        return slot_flow(b, L, d, rho_b, cc, kk, g)
+    def model(bb, c, k):
+        return slot_flow(bb, L, d, rho_b, c, k, g)
 
-    jac = np.column_stack([(model(c * (1 + eps), k) - model(c, k)) / (c * eps),
-                           (model(c, k + eps) - model(c, k - eps)) / (2 * eps)]) / sig[:, None]
-    dof = max(1, len(w) - 2)
-    scale = chi2 / dof if len(w) > 2 else 1.0
-    try:
-        cov = np.linalg.inv(jac.T @ jac) * max(scale, 1e-300)
-        c_err, k_err = float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
-    except np.linalg.LinAlgError:
-        c_err = k_err = float("nan")
+    # start from the middle of the k range, with the C that fits best there (the law is linear in C)
+    k0 = 0.5 * k_hi
+    f0 = model(b, 1.0, k0)
+    c0 = float(np.sum(f0 * w / sig**2) / np.sum(f0 * f0 / sig**2))
+    (c, k), cov = curve_fit(model, b, w, p0=(c0, k0), sigma=sig, absolute_sigma=False,
+                            bounds=([0.0, 0.0], [np.inf, k_hi]))
+    residuals = w - model(b, c, k)
+    with np.errstate(invalid="ignore"):
+        c_err, k_err = (float(v) for v in np.sqrt(np.diag(cov)))
     return {"ok": True, "C": float(c), "C_err": c_err, "k": float(k), "k_err": k_err,
-            "residuals_kg_s": (w - model(c, k)).tolist(), "chi2": float(chi2), "dof": dof}
+            "residuals_kg_s": residuals.tolist(), "chi2": float(np.sum((residuals / sig) ** 2)),
+            "dof": len(w) - 2}

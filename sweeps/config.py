@@ -243,18 +243,24 @@ def from_dict(cls, data: dict, where: str = ""):
         raise ConfigError(f"[{where}] {e}" if where else str(e)) from None
 
 
+def read_toml(path: str | Path, error: type[Exception] = ConfigError, what: str = "config file") -> dict:
+    """The tables of a TOML file; a missing file or invalid TOML raises ``error`` naming the file.
+
+    The one reader of tdem's TOML files (run configs, model files, measurement sets); each caller
+    then checks the tables against its schema (:func:`from_dict` for the dataclass configs)."""
+    p = Path(path)
+    if not p.exists():
+        raise error(f"{what} not found: {p}")
+    with p.open("rb") as fh:
+        try:
+            return tomllib.load(fh)
+        except tomllib.TOMLDecodeError as e:
+            raise error(f"{p}: invalid TOML: {e}") from None
+
+
 def load_config(path: str | Path | None = None, overrides: dict | None = None) -> RunConfig:
     """Load a run config from TOML (None: all defaults), then apply nested ``overrides``."""
-    data: dict = {}
-    if path is not None:
-        p = Path(path)
-        if not p.exists():
-            raise ConfigError(f"config file not found: {p}")
-        with p.open("rb") as fh:
-            try:
-                data = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as e:
-                raise ConfigError(f"{p}: invalid TOML: {e}") from None
+    data: dict = {} if path is None else read_toml(path)
     for sec, vals in (overrides or {}).items():
         data.setdefault(sec, {})
         data[sec] = {**data[sec], **{k: v for k, v in vals.items() if v is not None}}

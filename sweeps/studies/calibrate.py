@@ -11,9 +11,9 @@ Parameters are searched in their declared scale u (``u = log10 θ`` for ``scale=
 ``"linear"``) and clipped to their bounds (:data:`PARAMETERS`). One *evaluation* is one run of every experiment
 the chosen observables need; at most ``budget`` evaluations are made (cached repeats are free).
 
-* one parameter: a grid of ``min(5, budget // 2)`` (at least 3) points spanning the bounds, then successive
-  parabolic steps through the best point and its neighbours (golden-section steps when the parabola is
-  degenerate or leaves the bracket), until the budget is used or the bracket is below 1e-3 of the range;
+* one parameter: a grid of ``min(5, budget // 2)`` (at least 3) points spanning the bounds, then Brent's
+  bounded method (``scipy.optimize.minimize_scalar``) between the best point's neighbours, until the budget is
+  used or the bracket is below 1e-3 of the range;
 * two or more: Nelder–Mead (``scipy.optimize.minimize``, ``maxfev = budget``) from the model's current
   values, on u clipped to the bounds.
 
@@ -144,36 +144,37 @@ def quadratic_errors(us: np.ndarray, chi2: np.ndarray, u_best: np.ndarray) -> np
     return np.sqrt(np.diag(cov)) * span
 
 
-def _minimize_1d(f, lo: float, hi: float, budget: int, u0: float | None = None) -> None:
-    """Grid then parabolic / golden refinement of f(u) on [lo, hi] within ``budget`` calls (f records them)."""
+class _BudgetSpent(Exception):
+    pass
+
+
+def _minimize_1d(f, lo: float, hi: float, budget: int) -> None:
+    """Minimise f(u) on [lo, hi] within ``budget`` new calls (f records them and answers repeats free).
+
+    A grid first (a χ² over a wide range can have more than one dip), then Brent's bounded method
+    (``scipy.optimize.minimize_scalar``) in the bracket of the best grid point, to 1e-3 of the range."""
+    from scipy.optimize import minimize_scalar
+
     n_grid = max(3, min(5, budget // 2))
-    pts = {}
-    for u in np.linspace(lo, hi, n_grid):
-        if len(pts) >= budget:
-            return
-        pts[float(u)] = f(float(u))
-    tol = 1e-3 * (hi - lo)
-    while len(pts) < budget:
-        us = sorted(pts)
-        k = int(np.argmin([pts[u] for u in us]))
-        a, b = us[max(k - 1, 0)], us[min(k + 1, len(us) - 1)]
-        if b - a < tol:
-            return
-        if 0 < k < len(us) - 1:
-            x = np.array([a, us[k], b])
-            y = np.array([pts[a], pts[us[k]], pts[b]])
-            c2 = np.polyfit(x, y, 2)
-            u_new = -c2[1] / (2 * c2[0]) if c2[0] > 0 else math.nan
-        else:
-            u_new = math.nan
-        gold = 0.381966
-        if not (a < u_new < b) or min(abs(u_new - u) for u in us) < 0.5 * tol:
-            # golden step into the larger side of the bracket
-            left, right = us[k] - a, b - us[k]
-            u_new = us[k] - gold * left if left > right else us[k] + gold * right
-        if min(abs(u_new - u) for u in us) < 0.5 * tol:
-            return
-        pts[float(u_new)] = f(float(u_new))
+    grid = np.linspace(lo, hi, n_grid)
+    values = [f(float(u)) for u in grid[:budget]]
+    calls = len(values)
+    if calls < n_grid:
+        return
+    k = int(np.argmin(values))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, n_grid - 1)]
+
+    def counted(u):
+        nonlocal calls
+        if calls >= budget:
+            raise _BudgetSpent
+        calls += 1
+        return f(float(u))
+
+    try:
+        minimize_scalar(counted, bounds=(a, b), method="bounded", options={"xatol": 1e-3 * (hi - lo)})
+    except _BudgetSpent:
+        pass
 
 
 def calibrate(mset, params: list[str], observables: list[str] | None = None, budget: int = 20,

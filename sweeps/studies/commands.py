@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-import tomllib
 from pathlib import Path
 
 
@@ -28,9 +27,9 @@ def load_model(path: str | None) -> dict:
     """The ``[model]`` table of a TOML file (validated by :class:`sweeps.config.ModelConfig`)."""
     if not path:
         return {}
-    from sweeps.config import ModelConfig, from_dict
+    from sweeps.config import ModelConfig, from_dict, read_toml
 
-    d = tomllib.loads(Path(path).read_text()).get("model", {})
+    d = read_toml(path, what="model file").get("model", {})
     from_dict(ModelConfig, dict(d), "model")
     return d
 

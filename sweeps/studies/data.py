@@ -66,7 +66,6 @@ Errors: every problem raises :class:`DataError` (a ``ValueError``) naming the fi
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -409,8 +408,6 @@ def load_measurements(path_or_name: str | Path) -> MeasurementSet:
     if not p.exists():
         avail = sorted(q.stem for q in DATA_DIR.glob("*.toml"))
         raise DataError(f"no measurement set {str(path_or_name)!r}; available in {DATA_DIR}: {avail}")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise DataError(f"{p}: invalid TOML: {e}") from None
-    return measurement_set_from_dict(data, source=str(p))
+    from sweeps.config import read_toml
+
+    return measurement_set_from_dict(read_toml(p, DataError, "measurement set"), source=str(p))
