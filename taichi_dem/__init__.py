@@ -1,7 +1,7 @@
 """tdem engine: a Taichi discrete element method solver for granular flow.
 
 The public names are loaded lazily (PEP 562) so that ``tdem --help`` and the plain-Python
-parts (materials, walls specs, config) do not pay for importing Taichi.
+parts (materials, wall specs) do not pay for importing Taichi.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Taichi storage and contact geometry of the analytic walls (see :mod:`taichi_dem.walls`)."""
+"""Taichi storage and contact geometry of the analytic walls (the specs: :mod:`taichi_dem.walls.specs`)."""
 
 
 import numpy as np
