@@ -1,0 +1,37 @@
+"""The measurement-set layout the blind tests and the self-test use on the mini rig (one layout, fixed).
+
+Observables (every set, every hidden case, the same): the mini rig's discharge (0.4 s after 0.3 s of
+settling, size "small") — mass flow, packing of the bed at the end, and the downward velocities in the
+glass-wall layer and in the bulk of two boxes spanning the rig's width above and below the tube row —
+and the rolling times of one sphere on the steel angle-iron bar at 2.7° and 4.0°.
+"""
+
+from __future__ import annotations
+
+import copy
+
+#: velocity boxes over the whole mini rig width, above and below the tube row (x, z in mm; tubes at z 82-98)
+BOXES = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
+DISCHARGE_S = 0.4
+
+OBSERVABLES = (
+    [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
+      "setup": {"discharge_s": DISCHARGE_S}},
+     {"name": "packing", "quantity": "packing_fraction", "unit": "1", "experiment": "discharge",
+      "setup": {"discharge_s": DISCHARGE_S}}]
+    + [{"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
+        "setup": {"discharge_s": DISCHARGE_S, "x_mm": x, "z_mm": z, "layer": lay}}
+       for b, (x, z) in BOXES.items() for lay in ("wall", "bulk")]
+    + [{"name": f"t_roll_{k}", "quantity": "rolling_time", "unit": "s", "experiment": "rolling",
+        "setup": {"bar_length_mm": 1319.0, "angle_deg": a, "bar_material": "steel"}}
+       for k, a in (("27", 2.7), ("40", 4.0))])
+
+#: "measurement" uncertainty of each quantity, relative (the instrument's, on top of the realisation's)
+REL_SIGMA = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.03, "rolling_time": 0.015}
+
+
+def layout(name: str = "mini_blind") -> dict:
+    """The set as a dict in the TOML's shape, with placeholder values (1 ± 1)."""
+    return {"set": {"name": name, "kind": "simulation"}, "apparatus": {"geometry": "mini"},
+            "particles": {"diameter_mm": 4.0},
+            "observable": [dict(copy.deepcopy(o), value=1.0, uncertainty=1.0) for o in OBSERVABLES]}

@@ -1,0 +1,176 @@
+"""One space-filling design over the candidates' parameters, and the runs it needs.
+
+Design
+------
+A Latin hypercube (:class:`scipy.stats.qmc.LatinHypercube`, centred-discrepancy optimised, fixed seed) of
+``n_points`` points in the unit cube of the parameters, mapped onto each parameter's range in its search
+scale u (:class:`Range`). The replicates at the baseline value u₀ (independent fill seeds) are part of the
+design: every node, replicate or not, is ONE run with its own seed, so the emulator (:mod:`.emulator`) sees
+the baseline and the design nodes on one footing, with the same realisation noise.
+
+Seeds: node k of a diagnosis with base seed s runs with seed ``s + k`` (replicates first, k < R). Data sets
+used to test the diagnosis must come from seeds outside ``[s, s + R + n_points)``.
+
+Projection: a run only sees the parameters that can act on it (:func:`acts`): a single sphere on a steel
+bar does not see glass friction, size spread or the outlet; those are reset to the baseline before the run
+is keyed, so the cache (:class:`sweeps.validate.EvalCache`) shares it between nodes. A run that raises or
+jams is kept as data: ``failed`` / ``jammed`` flags per node (:func:`evaluate_node`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sweeps.calibrate import PARAMETERS, apply, current_value
+from sweeps.validate import EvalCache, predict
+
+
+@dataclass(frozen=True)
+class Range:
+    """The range a candidate parameter is explored over (in the parameter's own unit), and why."""
+
+    lo: float
+    hi: float
+    why: str = ""
+
+
+#: the physical ranges of the candidates' parameters (bounds of the design and of every fit)
+RANGES: dict[str, Range] = {
+    "particle_glass.friction": Range(0.05, 0.6, "clean to scratched / charged glass"),
+    "all.rolling_friction": Range(0.0, 0.04, "0 to past the stopping limit of the 2.7° V-groove bar, "
+                                             "tan 2.7°/√2 = 0.033: above it the bar's sphere does not roll"),
+    "particles.size_spread": Range(0.0, 0.3, "monosized to radii uniform in r (1 ± 0.3)"),
+    "all.cohesion": Range(0.0, 4e4, "0 to a Bond number of about 1 at the reduced stiffness: SJKR force "
+                                    "k_c π R* δ with δ ≈ 1e-5 m under a few particle weights (E × 1e-4)"),
+    "apparatus.outlet_delta_mm": Range(-3.0, 3.0, "lip roughness / misread gap of a few mm"),
+}
+
+
+#: experiments whose result does not depend on the seed (one sphere from rest): keyed with seed 0
+DETERMINISTIC = frozenset({"rolling"})
+
+
+def param_range(name: str) -> Range:
+    if name in RANGES:
+        return RANGES[name]
+    p = PARAMETERS[name]
+    return Range(p.lo, p.hi)
+
+
+def to_u(name: str, x: float) -> float:
+    return PARAMETERS[name].to_u(x)
+
+
+def from_u(name: str, u: float) -> float:
+    return PARAMETERS[name].from_u(u)
+
+
+def u_bounds(names) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the parameters in their search scale u."""
+    lo = np.array([to_u(n, max(param_range(n).lo, 1e-12) if PARAMETERS[n].scale == "log" else param_range(n).lo)
+                   for n in names])
+    hi = np.array([to_u(n, param_range(n).hi) for n in names])
+    return lo, hi
+
+
+def baseline_u(names, model: dict | None) -> np.ndarray:
+    """The model's own value of each parameter, in u, clipped into its range."""
+    out = []
+    for n in names:
+        r = param_range(n)
+        out.append(to_u(n, min(max(current_value(n, model), r.lo), r.hi)))
+    return np.array(out)
+
+
+def acts(param: str, experiment: str, setup: dict) -> bool:
+    """Whether a parameter can change an experiment run at all (physics, not fitting)."""
+    head, _ = param.split(".", 1)
+    glass = (experiment == "discharge"
+             or (experiment == "beaker" and setup.get("beaker_material", "glass") == "glass")
+             or (experiment == "rolling" and setup.get("bar_material", "steel") == "glass")
+             or (experiment == "repose" and setup.get("pot_material", "steel") == "glass"))
+    many = experiment != "rolling"  # one sphere: no particle-particle contact, no size distribution
+    if head == "particle_glass":
+        return glass
+    if head == "particle_steel":
+        return experiment == "discharge" or not glass
+    if head in ("particle_particle", "particles"):
+        return many
+    if head == "apparatus":
+        return experiment == "discharge"
+    return True  # all.*
+
+
+def latin_hypercube(names, n_points: int, seed: int = 0) -> np.ndarray:
+    """``n_points`` x len(names) points in u: an optimised Latin hypercube over the parameters' ranges."""
+    from scipy.stats import qmc
+
+    lo, hi = u_bounds(names)
+    if n_points <= 0:
+        return np.zeros((0, len(names)))
+    x = qmc.LatinHypercube(d=len(names), seed=seed, optimization="random-cd").random(n_points)
+    return lo + x * (hi - lo)
+
+
+@dataclass
+class Design:
+    """Design nodes in u (``u``: nodes x params), their seeds, and which are baseline replicates."""
+
+    params: tuple[str, ...]
+    u: np.ndarray
+    seeds: np.ndarray
+    replicate: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.u)
+
+
+def make_design(params, model: dict | None, n_points: int, replicates: int, seed: int = 0,
+                design_seed: int = 0) -> Design:
+    """Replicates at the baseline (seeds ``seed .. seed+R-1``) then the Latin hypercube (following seeds)."""
+    params = tuple(params)
+    u0 = baseline_u(params, model)
+    lhs = latin_hypercube(params, n_points, design_seed)
+    u = np.vstack([np.tile(u0, (replicates, 1)), lhs]) if params else np.zeros((replicates + n_points, 0))
+    seeds = seed + np.arange(len(u))
+    rep = np.arange(len(u)) < replicates
+    return Design(params, u, seeds, rep)
+
+
+def evaluate_node(ms, model: dict | None, params, u: np.ndarray, size: str, seed: int, cache: EvalCache,
+                  experiments=None) -> dict:
+    """Predictions (SI, with ``.err``) of every observable at one design node, each run seeing only the
+    parameters that act on it. Returns ``{"values": {...}, "failed": [names], "jammed": bool}``."""
+    vals = {p: from_u(p, float(x)) for p, x in zip(params, u, strict=True)}
+    out: dict[str, float] = {}
+    failed: list[str] = []
+    jammed = False
+    for exp, setup in ms.runs():
+        mine = {p: v for p, v in vals.items() if acts(p, exp, setup)}
+        m, k = apply(model, None, mine)
+        names = [r["name"] for r in setup["observables"]]
+        run_seed = 0 if exp in DETERMINISTIC else seed
+        try:
+            res = predict(ms, m, k, size, run_seed, cache, experiments, names=names)
+        except Exception:  # noqa: BLE001  (a run that fails is data: those observables are unknown there)
+            failed += names
+            out.update({n: math.nan for n in names})
+            continue
+        out.update(res)
+        if exp == "discharge":
+            jammed |= any(res.get(n, 1.0) == 0.0 for n in names if _quantity(ms, n) == "mass_flow")
+    return {"values": out, "failed": failed, "jammed": bool(jammed)}
+
+
+def _quantity(ms, name: str) -> str:
+    return ms[name].quantity
+
+
+def run_design(ms, model: dict | None, design: Design, size: str, cache: EvalCache, experiments=None) -> list[dict]:
+    """Every node of the design through :func:`evaluate_node` (cached runs are free)."""
+    return [evaluate_node(ms, model, design.params, design.u[i], size, int(design.seeds[i]), cache, experiments)
+            for i in range(design.n)]
