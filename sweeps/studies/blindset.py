@@ -14,6 +14,11 @@ import copy
 BOXES = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
 DISCHARGE_S = 0.4
 
+#: the baseline model of the blind tests: the defaults with all Young's moduli × 1e-5 (the default is 1e-4):
+#: a 3.2× longer time step. Data and diagnosis share it, so it biases neither; the overlaps under the mini
+#: bed's load stay near 3 % of d, and the cohesion range's Bond number scales with it.
+MODEL = {"stiffness_scale": 1e-5}
+
 OBSERVABLES = (
     [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
       "setup": {"discharge_s": DISCHARGE_S}},

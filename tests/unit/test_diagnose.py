@@ -1,7 +1,16 @@
-"""Scoring logic of sweeps.diagnose with fake (linear) experiments: no DEM, runs in about a second.
+"""Diagnosis logic with fake experiments whose responses and noise are known: no DEM, a few seconds.
 
-The fake experiments respond linearly to the candidate parameters (rolling: the acceleration, so 1/t², is
-linear in μr as in the V-groove theory), so the true cause is known.
+The fakes mimic the mini rig: a discharge whose flow LEVEL scatters by 6 % from one fill seed to the next
+(common to the flow and every velocity), velocity ratios that scatter by 2 %, a packing that scatters by
+0.003, and a deterministic rolling sphere (1/t² linear in μr, V-groove theory). The effects:
+
+* glass friction lowers the wall/bulk ratio (and the flow a little);
+* rolling resistance slows the sphere (and the flow a little);
+* size spread raises the packing (and the flow a little);
+* cohesion lowers flow and packing;
+* the outlet width scales the flow and every velocity together (Beverloo), nothing else.
+
+Data sets come from seeds the diagnosis never uses (it uses 0 .. replicates + design_points − 1).
 """
 
 import math
@@ -9,159 +18,168 @@ import math
 import numpy as np
 import pytest
 
-from sweeps.calibrate import calibrate
-from sweeps.diagnose import CANDIDATES, Candidate, diagnose
-from sweeps.validate import EvalCache, validate
+from sweeps.calibrate import apply
+from sweeps.diagnose import coverage, diagnose
+from sweeps.studies import features as feat
+from sweeps.studies.emulator import FeatureSurface
+from sweeps.validate import EvalCache, as_set, validate
+
+BASE_PP = {"friction": 0.268, "rolling_friction": 0.001, "cohesion": 0.0}
 
 
-def _knobs(model, setup):
+def _k(model, setup):
     pp, pg = model.get("particle_particle", {}), model.get("particle_glass", {})
     return {"g": pg.get("friction", 0.268) - 0.268, "r": pp.get("rolling_friction", 0.001) - 0.001,
-            "c": pp.get("cohesion", 0.0) / 1e5, "d": setup.get("outlet_delta_mm", 0.0),
+            "c": pp.get("cohesion", 0.0) / 1e4, "d": setup.get("outlet_delta_mm", 0.0),
             "s": setup.get("particles", {}).get("size_spread", 0.0)}
 
 
 def fake_discharge(model, setup, size="full", seed=0):
-    k = _knobs(model, setup)
-    base = 1 + 0.1 * k["d"] - 0.1 * k["c"]
-    v = {"mass_flow": 0.1 * (base - 0.1 * k["g"]), "v_a_wall": 0.05 * (base - 0.4 * k["g"]),
-         "v_a_bulk": 0.05 * (base - 0.05 * k["g"]), "v_c_wall": 0.03 * (base - 0.5 * k["g"]),
-         "v_c_bulk": 0.03 * base}
-    return {q["name"]: v[q["name"]] for q in setup["observables"]}
-
-
-def fake_beaker(model, setup, size="full", seed=0):
-    k = _knobs(model, setup)
-    return {q["name"]: 2200.0 * (1 - 0.05 * k["c"]) for q in setup["observables"]}
+    k = _k(model, setup)
+    rng = np.random.default_rng(1000 + seed)
+    level = math.exp(0.06 * rng.normal())
+    q = 0.06 * level * (1 + 0.09 * k["d"]) ** 1.5 * (1 - 0.06 * k["c"]) * (1 - 2.0 * k["r"]) * (1 + 0.1 * k["s"])
+    q *= 1 - 0.1 * k["g"]
+    ratio = math.exp(-0.8 * k["g"] + 0.02 * rng.normal())
+    share = {"up": 0.40 * math.exp(0.02 * rng.normal()), "low": 0.42 * math.exp(0.02 * rng.normal())}
+    phi = 0.58 + 0.10 * k["s"] - 0.004 * k["c"] + 0.003 * rng.normal()
+    out = {}
+    for r in setup["observables"]:
+        if r["quantity"] == "mass_flow":
+            out[r["name"]], out[r["name"] + ".err"] = q, 0.02 * q
+        elif r["quantity"] == "packing_fraction":
+            out[r["name"]] = phi
+        else:
+            box = "up" if r["z_mm"][0] > 100 else "low"
+            vb = share[box] * q
+            out[r["name"]] = vb * (ratio if r["layer"] == "wall" else 1.0)
+            out[r["name"] + ".err"] = 0.02 * out[r["name"]]
+    return out
 
 
 def fake_rolling(model, setup, size="full", seed=0):
-    k = _knobs(model, setup)
-    theta = math.radians(setup.get("angle_deg", 2.7))
-    a = 9.81 * (math.sin(theta) - math.sqrt(2) * (k["r"] + 0.001) * math.cos(theta)) / 1.8 * (1 - 0.1 * k["c"])
-    t = math.sqrt(2 * 1.319 / a) if a > 0 else math.inf
-    return {q["name"]: t for q in setup["observables"]}
+    ps = model.get("particle_steel", {})
+    mu = ps.get("rolling_friction", 0.001) * (1 + 0.05 * ps.get("cohesion", 0.0) / 1e4)
+    th = math.radians(setup.get("angle_deg", 2.7))
+    a = 9.81 * (math.sin(th) - math.sqrt(2) * mu * math.cos(th)) / 1.8
+    t = math.sqrt(2 * setup.get("bar_length_mm", 1319.0) * 1e-3 / a) if a > 0 else math.inf
+    return {r["name"]: t for r in setup["observables"]}
 
 
-FAKE = {"discharge": fake_discharge, "beaker": fake_beaker, "rolling": fake_rolling}
+FAKE = {"discharge": fake_discharge, "rolling": fake_rolling}
 
 
-def _obs(name, quantity, unit, experiment, setup):
-    return {"name": name, "quantity": quantity, "value": 1.0, "uncertainty": 1.0, "unit": unit,
-            "experiment": experiment, "setup": setup}
+def layout():
+    from sweeps.studies.blindset import layout as lay
+
+    return lay("fake_blind")
 
 
-OBS = [_obs("mass_flow", "mass_flow", "kg/s", "discharge", {}),
-       *[_obs(f"v_{a}_{lay}", "velocity", "m/s", "discharge", {"area": a, "layer": lay})
-         for a in "ac" for lay in ("wall", "bulk")],
-       _obs("bulk_density", "bulk_density", "kg/m3", "beaker", {}),
-       _obs("t_roll_27", "rolling_time", "s", "rolling", {"angle_deg": 2.7}),
-       _obs("t_roll_40", "rolling_time", "s", "rolling", {"angle_deg": 4.0})]
+REL = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.03, "rolling_time": 0.015}
 
 
-def synthetic(model=None, knobs=None, rel_sigma=0.01, seed=1):
-    """A measurement-set dict generated from the fake experiments, with Gaussian noise at the stated σ."""
-    from sweeps.calibrate import apply
-
-    d = {"set": {"name": "synthetic"}, "apparatus": {"geometry": "mini"}, "particles": {"diameter_mm": 4.0},
-         "observable": [dict(o, setup=dict(o["setup"])) for o in OBS]}
-    m, k = apply({}, None, dict(model or {}, **(knobs or {})))
-    res = validate(d, m, knobs=k, experiments=FAKE)
+def synthetic(hidden: dict, seed: int) -> dict:
+    """One realisation (fill seed ``seed``) of the fakes with ``hidden`` on, plus measurement noise."""
+    d = layout()
+    m, k = apply({}, None, hidden)
+    pred = validate(d, m, knobs=k, seed=seed, experiments=FAKE)["observables"]
     rng = np.random.default_rng(seed)
     for o in d["observable"]:
-        p = res["observables"][o["name"]]["predicted"]
-        o["uncertainty"] = rel_sigma * abs(p)
+        p = pred[o["name"]]["predicted_unit"]
+        o["uncertainty"] = REL[o["quantity"]] * abs(p)
         o["value"] = p + o["uncertainty"] * rng.normal()
     return d
 
 
-def test_true_cause_is_named():
-    d = synthetic({"particle_glass.friction": 0.8})
-    r = diagnose(d, {}, experiments=FAKE, budget_per_candidate=4)
-    assert r["baseline"]["off"]
-    assert r["cause"]["name"] == "glass_wall_friction", r["cause"]
-    best = r["candidates"][0]
-    assert best["parameters"]["particle_glass.friction"]["value"] == pytest.approx(0.8, abs=0.05)
-    assert best["parameters"]["particle_glass.friction"]["err"] > 0
-    assert best["heldout_error_after"] < best["heldout_error_before"]
-    assert r["gain"]["rms_z_after"] < r["gain"]["rms_z_before"]
+@pytest.fixture(scope="module")
+def cache():
+    return EvalCache({})
 
 
-def test_rolling_and_outlet_causes():
-    r = diagnose(synthetic({"all.rolling_friction": 0.015}), {}, experiments=FAKE)
-    assert r["cause"]["name"] == "rolling_resistance"
-    assert r["candidates"][0]["parameters"]["all.rolling_friction"]["value"] == pytest.approx(0.015, abs=0.002)
-    r = diagnose(synthetic(knobs={"apparatus.outlet_delta_mm": -1.3}), {}, experiments=FAKE)
-    assert r["cause"]["name"] == "outlet_width"
+def run(d, cache):
+    return diagnose(d, {}, seed=0, cache=cache, experiments=FAKE, replicates=4, design_points=24)
 
 
-def test_control_needs_no_cause():
-    r = diagnose(synthetic(), {}, experiments=FAKE)
-    assert r["cause"]["status"] == "no cause needed"
-    assert r["candidates"] == [] and r["runs"] == 4  # discharge, beaker, two bar angles
+def test_features_are_invertible_and_carry_the_level():
+    ms = as_set(layout())
+    fm = feat.feature_map(ms)
+    assert len(fm) == len(ms.names())
+    kinds = {f.name: f.kind for f in fm.features}
+    assert kinds["level:mass_flow"] == "level" and sum(k == "wall_ratio" for k in kinds.values()) == 2
+    obs = {"mass_flow": 0.06, "packing": 0.58, "v_up_wall": 0.02, "v_up_bulk": 0.025, "v_low_wall": 0.021,
+           "v_low_bulk": 0.024, "t_roll_27": 3.2, "t_roll_40": 2.6}
+    v1 = fm.values(obs)
+    v2 = fm.values({n: (x * 1.1 if n.startswith(("mass", "v_")) else x) for n, x in obs.items()})
+    moved = {n for n, a, b in zip(fm.names, v1, v2, strict=True) if abs(a - b) > 1e-12}
+    assert moved == {"level:mass_flow"}  # a common 10 % level change moves the level feature only
+    assert fm.values(dict(obs, t_roll_27=math.inf))[fm.index["t_roll_27"]] == 0.0  # did not roll: a = 0
+    # covariance: the share of a box and the level share the flow's error
+    cov = fm.covariance(obs, {n: 0.02 * x for n, x in obs.items()})
+    i, j = fm.index["level:mass_flow"], fm.index["share:x0-80_z105-135"]
+    assert cov[i, j] == pytest.approx(-(0.02**2), rel=1e-9)
 
 
-def test_penalty_prefers_fewer_parameters():
-    # the second parameter (size spread) changes nothing in the fakes: the 2-parameter candidate fits as well
-    cands = {"glass_wall_friction": CANDIDATES["glass_wall_friction"],
-             "glass_and_spread": Candidate("glass_and_spread", ("particle_glass.friction", "particles.size_spread"),
-                                           "test only")}
-    r = diagnose(synthetic({"particle_glass.friction": 0.8}), {}, experiments=FAKE, candidates=cands,
-                 budget_per_candidate=9)
-    by = {c["name"]: c for c in r["candidates"]}
-    assert r["cause"]["name"] == "glass_wall_friction"
-    assert by["glass_and_spread"]["n_params"] == 2
-    assert by["glass_and_spread"]["score"] > by["glass_wall_friction"]["score"]
+def test_surface_noise_term_and_interval_against_a_known_line():
+    rng = np.random.default_rng(3)
+    x = np.vstack([np.zeros((5, 1)), rng.uniform(-1, 1, (30, 1))])
+    y = 1.0 + 0.5 * x[:, 0] + 0.1 * rng.normal(size=len(x))
+    s = FeatureSurface(x, y, np.arange(len(x)) < 5)
+    assert s.noise_var == pytest.approx(0.01, rel=0.6)  # 0.1² from 35 points, within sampling error
+    m, v = s.predict(np.array([[0.3]]))
+    assert abs(m[0] - 1.15) < 4 * math.sqrt(v[0]) and v[0] < s.noise_var
 
 
-def test_no_candidate_explains_unrelated_residual():
-    d = synthetic()
-    d["observable"][5]["value"] *= 1.5  # bulk density off; only cohesion moves it, and then flow too
-    r = diagnose(d, {}, experiments=FAKE, candidates=["glass_wall_friction", "outlet_width"])
-    assert r["cause"]["status"] == "none explains the residuals"
+@pytest.mark.parametrize("hidden,name,seed", [
+    ({"particle_glass.friction": 0.12}, "glass_wall_friction", 901),
+    ({"all.rolling_friction": 0.008}, "rolling_resistance", 905),
+    ({"particles.size_spread": 0.15}, "size_spread", 903),
+    ({"apparatus.outlet_delta_mm": 1.5}, "outlet_width", 904),
+])
+def test_hidden_effect_is_named_and_covered(cache, hidden, name, seed):
+    r = run(synthetic(hidden, seed), cache)
+    c = r["cause"]
+    assert c["status"] == "cause found" and c["name"] == name, (c, [(x["name"], round(x["score"], 1))
+                                                                     for x in r["candidates"][:5]])
+    assert coverage(r, hidden) is True, r["candidates"][0]["params"]
+    # the weight that goes to models with this effect (alone or with another)
+    assert sum(x["weight"] for x in r["candidates"] if name in x["members"]) > 0.9
 
 
-def test_cache_shares_evaluations(tmp_path):
-    cache = EvalCache(tmp_path)
-    diagnose(synthetic({"particle_glass.friction": 0.8}), {}, experiments=FAKE, cache=cache)
-    n = len(cache.data)
-    r = diagnose(synthetic({"all.rolling_friction": 0.015}), {}, experiments=FAKE, cache=str(tmp_path))
-    assert r["runs"] == 0 and len(EvalCache(tmp_path).data) == n
+@pytest.mark.parametrize("seed", [911, 912])
+def test_control_needs_no_cause(cache, seed):
+    r = run(synthetic({}, seed), cache)
+    assert r["cause"]["status"] == "no cause needed", (r["cause"], r["baseline"])
 
 
-def test_calibrate_one_and_two_parameters():
-    d = synthetic({"particle_glass.friction": 0.7}, rel_sigma=0.002)
-    r = calibrate(d, ["particle_glass.friction"], budget=12, experiments=FAKE)
-    v = r["values"]["particle_glass.friction"]
-    assert v["value"] == pytest.approx(0.7, abs=0.01) and 0 < v["err"] < 0.05
-    assert r["evaluations"] <= 12 and r["chi2_after"] < r["chi2_before"]
-    d = synthetic({"particle_glass.friction": 0.6}, {"apparatus.outlet_delta_mm": -1.0}, rel_sigma=0.002)
-    r = calibrate(d, ["particle_glass.friction", "apparatus.outlet_delta_mm"], budget=60, experiments=FAKE)
-    assert r["evaluations"] <= 60
-    assert r["values"]["apparatus.outlet_delta_mm"]["value"] == pytest.approx(-1.0, abs=0.1)
-    assert r["values"]["particle_glass.friction"]["value"] == pytest.approx(0.6, abs=0.05)
+def test_two_effects_are_not_forced_into_one(cache):
+    r = run(synthetic({"particle_glass.friction": 0.12, "all.rolling_friction": 0.008}, 921), cache)
+    c = r["cause"]
+    assert not (c["status"] == "cause found" and "+" not in c["name"]), c
+    assert c["name"] == "glass_wall_friction+rolling_resistance", c
 
 
-def test_replicates_floor_sigma_with_realisation_spread():
-    # a fake discharge whose flow LEVEL depends on the seed (±5 %) while it reports a tiny batch error: one
-    # realisation against data from another looks "off"; three replicates see the spread and need no cause
-    def noisy(model, setup, size="full", seed=0):
-        out = fake_discharge(model, setup, size, seed)
-        level = 1 + 0.05 * np.random.default_rng(100 + seed).normal()
-        return dict({k: v * level for k, v in out.items()}, **{k + ".err": 1e-4 * abs(v) for k, v in out.items()})
+def test_runs_are_shared_and_seeds_are_the_diagnosis_own(cache):
+    r = run(synthetic({}, 931), cache)
+    assert r["runs"] == 0  # every design run was made by an earlier set of the same layout
+    assert sorted(n["seed"] for n in r["design"]["nodes"]) == list(range(28))
 
-    fakes = dict(FAKE, discharge=noisy)
-    d = {"set": {"name": "reps"}, "apparatus": {"geometry": "mini"}, "particles": {"diameter_mm": 4.0},
-         "observable": [dict(o, setup=dict(o["setup"])) for o in OBS[:5]]}
-    truth = validate(d, {}, seed=7, experiments=fakes)["observables"]  # "data": another realisation
+
+def test_ambiguity_names_a_separating_measurement():
+    # without the bar and the velocities, outlet width and cohesion both only move the flow
+    d = layout()
+    d["observable"] = [o for o in d["observable"] if o["name"] in ("mass_flow", "packing")]
+    d["observable"][1]["uncertainty"] = 1.0  # packing useless
+    truth = synthetic({"apparatus.outlet_delta_mm": -2.0}, 941)
     for o in d["observable"]:
-        o["value"], o["uncertainty"] = truth[o["name"]]["predicted"], 0.005 * abs(truth[o["name"]]["predicted"])
-    one = diagnose(d, {}, experiments=fakes, candidates=["outlet_width"])
-    three = diagnose(d, {}, experiments=fakes, candidates=["outlet_width"], replicates=3)
-    assert one["cause"]["status"] != "no cause needed"
-    assert three["cause"]["status"] == "no cause needed", three["baseline"]
-    assert three["replicates"] == 3 and three["runs"] == 3
-    b = three["baseline"]["observables"]["mass_flow"]
-    levels = [1 + 0.05 * np.random.default_rng(100 + s).normal() for s in range(3)]
-    assert b["predicted"] == pytest.approx(0.1 * np.mean(levels), rel=1e-12)
-    assert b["predicted_err"] == pytest.approx(0.1 * np.std(levels, ddof=1) / math.sqrt(3), rel=1e-9)
+        o["value"] = next(x["value"] for x in truth["observable"] if x["name"] == o["name"])
+    d["observable"][0]["uncertainty"] = 0.02 * d["observable"][0]["value"]
+    r = diagnose(d, {}, experiments=FAKE, replicates=4, design_points=24,
+                 candidates=["outlet_width", "cohesion"], pairs=False)
+    c = r["cause"]
+    assert c["status"] == "ambiguous" and set(c["tied"]) == {"outlet_width", "cohesion"}, c
+    assert "second outlet width" in c["separating"]["hint"]
+
+
+def test_bad_options_are_errors():
+    with pytest.raises(ValueError, match="replicates"):
+        diagnose(layout(), {}, experiments=FAKE, replicates=1)
