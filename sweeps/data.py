@@ -36,6 +36,8 @@ Format (``assets/data/*.toml``)::
     youngs_modulus = 112e9              # Pa, optional
     poisson = 0.28                      # optional
     material = "silicon"                # optional label
+    size_spread = 0.1                   # optional: radii uniform in r (1 ± spread) ...
+    size_distribution = "uniform_radius"  # ... the only distribution so far
 
     [[observable]]
     name = "mass_flow"                  # unique in the set; the key of the prediction
@@ -45,12 +47,16 @@ Format (``assets/data/*.toml``)::
     unit = "g/s"                        # must be one of the quantity's units (converted to SI on load)
     experiment = "discharge"            # which virtual experiment predicts it
     note = "mean of the three runs of Table 1; uncertainty = std of the mean"   # optional
+    censored = "above"                  # optional: the true value is above (or "below") ``value``
     [observable.setup]                  # the experiment's setup parameters (see SETUP_KEYS)
     outlet_width_mm = 8.8
     [observable.raw]                    # optional, free-form: the raw readings it came from (not validated)
     rate_gps = [142.65, 140.64, 139.11]
 
-A velocity observable's setup names an ``area`` ("a"–"d", derived from the tube layout) or an explicit box
+A discharge's setup may fix how it was run and averaged: ``settle_s`` (fill / settling time with the outlet
+closed before opening), ``discharge_s``, ``recycle`` (false: a batch discharge, nothing re-inserted at the
+top) and ``window_s = [t0, t1]`` (the averaging window in s after opening; default: the steady window found
+by MSER-5). A velocity observable's setup names an ``area`` ("a"–"d", derived from the tube layout) or an explicit box
 ``x_mm = [x0, x1]``, ``z_mm = [z0, z1]`` (in the exchanger frame, z up from the slot), and the ``layer`` it was
 seen in: ``"wall"`` (the particles touching the glass wall, what a camera sees) or ``"bulk"``. Velocities are
 downward positive.
@@ -96,7 +102,8 @@ SETUP_KEYS: dict[str, frozenset[str]] = {
                           "bar_material", "releases"}),
     "repose": frozenset({"pot_diameter_mm", "pot_material", "particles_poured"}),
     "beaker": frozenset({"volume_ml", "beaker_diameter_mm", "beaker_material"}),
-    "discharge": frozenset({"outlet_width_mm", "area", "x_mm", "z_mm", "layer", "discharge_s"}),
+    "discharge": frozenset({"outlet_width_mm", "area", "x_mm", "z_mm", "layer", "discharge_s", "settle_s",
+                            "recycle", "window_s"}),
 }
 
 WALL_MATERIALS = ("steel", "glass")
@@ -106,8 +113,12 @@ LAYERS = ("wall", "bulk")
 _SET_KEYS = {"name", "kind", "description", "source"}
 _TOP_KEYS = {"set", "apparatus", "particles", "observable"}
 _APPARATUS_KEYS = {"geometry", "note"}
-_PARTICLE_KEYS = {"diameter_mm", "density", "youngs_modulus", "poisson", "material", "note"}
-_OBS_KEYS = {"name", "quantity", "value", "uncertainty", "unit", "experiment", "setup", "note", "raw"}
+_PARTICLE_KEYS = {"diameter_mm", "density", "youngs_modulus", "poisson", "material", "note", "size_spread",
+                  "size_distribution"}
+_OBS_KEYS = {"name", "quantity", "value", "uncertainty", "unit", "experiment", "setup", "note", "raw", "censored"}
+#: a censored value: the true value lies above / below ``value`` (e.g. a rolling time "> 30 s")
+CENSORED = ("above", "below")
+SIZE_DISTRIBUTIONS = ("uniform_radius",)
 _OBS_REQUIRED = ("name", "quantity", "value", "uncertainty", "unit", "experiment")
 
 
@@ -142,6 +153,9 @@ class Observable:
     note : str
     raw : Mapping
         The raw readings it came from (provenance, not validated).
+    censored : str
+        "" for a plain value; "above" / "below" when the true value lies above / below ``value`` (a rolling
+        time "> 30 s", a sphere that did not roll within the observation).
     """
 
     name: str
@@ -156,6 +170,7 @@ class Observable:
     si_unit: str = ""
     note: str = ""
     raw: Mapping = field(default_factory=lambda: MappingProxyType({}))
+    censored: str = ""
 
     def setup_key(self) -> tuple:
         """Hashable form of the setup: observables with equal keys share one experiment run.
@@ -277,8 +292,17 @@ def _check_geometry(block, src: str):
 
 def _check_setup(exp: str, quantity: str, setup: dict, where: str, src: str) -> None:
     _unknown(setup, SETUP_KEYS[exp], f"{where}.setup.", src)
+    if "recycle" in setup and not isinstance(setup["recycle"], bool):
+        raise DataError(f"{src}: {where}.setup.recycle must be true or false, got {setup['recycle']!r}")
+    if "window_s" in setup:
+        w = setup["window_s"]
+        if not (isinstance(w, list) and len(w) == 2):
+            raise DataError(f"{src}: {where}.setup.window_s must be [start, end] in s after opening, got {w!r}")
+        a, b = (_number(x, f"{where}.setup.window_s", src) for x in w)
+        if not 0 <= a < b:
+            raise DataError(f"{src}: {where}.setup.window_s must satisfy 0 <= start < end, got {w!r}")
     for k, v in setup.items():
-        if k.endswith(("_mm", "_deg", "_ml", "_s")) and k not in ("x_mm", "z_mm"):
+        if k.endswith(("_mm", "_deg", "_ml", "_s")) and k not in ("x_mm", "z_mm", "window_s"):
             x = _number(v, f"{where}.setup.{k}", src)
             if x <= 0 and k != "angle_deg":
                 raise DataError(f"{src}: {where}.setup.{k} must be > 0, got {v!r}")
@@ -345,10 +369,13 @@ def _observable(i: int, d, src: str) -> Observable:
     raw = d.get("raw", {})
     if not isinstance(raw, dict):
         raise DataError(f"{src}: {label}: observable.raw must be a table")
+    cens = d.get("censored", "")
+    if cens not in ("",) + CENSORED:
+        raise DataError(f"{src}: {label}: observable.censored must be one of {list(CENSORED)}, got {cens!r}")
     f = units[d["unit"]]
     return Observable(name=d["name"], quantity=q, value=value, uncertainty=unc, unit=d["unit"], experiment=exp,
                       setup=_freeze(setup), value_si=value * f, uncertainty_si=unc * f, si_unit=si,
-                      note=str(d.get("note", "")), raw=_freeze(raw))
+                      note=str(d.get("note", "")), raw=_freeze(raw), censored=cens)
 
 
 def measurement_set_from_dict(data: dict, source: str = "<dict>") -> MeasurementSet:
@@ -385,6 +412,12 @@ def measurement_set_from_dict(data: dict, source: str = "<dict>") -> Measurement
     for k in ("diameter_mm", "density", "youngs_modulus"):
         if k in p and not _number(p[k], f"particles.{k}", src) > 0:
             raise DataError(f"{src}: particles.{k} must be > 0, got {p[k]!r}")
+    if "size_spread" in p and not 0 <= _number(p["size_spread"], "particles.size_spread", src) < 1:
+        raise DataError(f"{src}: particles.size_spread must be in [0, 1) (radii r (1 ± spread)), got "
+                        f"{p['size_spread']!r}")
+    if p.get("size_distribution", "uniform_radius") not in SIZE_DISTRIBUTIONS:
+        raise DataError(f"{src}: particles.size_distribution {p['size_distribution']!r} unknown; allowed: "
+                        f"{list(SIZE_DISTRIBUTIONS)}")
     if "poisson" in p and not -1 < _number(p["poisson"], "particles.poisson", src) < 0.5:
         raise DataError(f"{src}: particles.poisson must be in (-1, 0.5), got {p['poisson']!r}")
     obs_list = data["observable"]

@@ -141,6 +141,43 @@ def _candidates(candidates) -> list[Candidate]:
     return [CANDIDATES[c] for c in candidates]
 
 
+@dataclass
+class Study:
+    """What every data set of one layout shares: features, candidates, design, its runs and the emulator."""
+
+    fm: object
+    cands: list
+    params: tuple
+    lo: np.ndarray
+    hi: np.ndarray
+    u0: np.ndarray
+    design: object
+    nodes: list
+    emulator: Emulator
+
+
+def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points,
+            design_seed=0) -> Study:
+    """Run (or read from the cache) the design of a layout and fit the emulator (steps 1–3 of the module doc)."""
+    if replicates < 2:
+        raise ValueError(f"replicates must be >= 2 (their scatter is part of the noise model), got {replicates}")
+    if design_points < 0:
+        raise ValueError(f"design_points must be >= 0, got {design_points}")
+    fm = feature_map(ms)
+    cands = _candidates(candidates)
+    cands = [c for c in cands if any(dsg.acts(p, e, s) for p in c.params for e, s in ms.runs())]
+    params = tuple(dict.fromkeys(p for c in cands for p in c.params))
+    lo, hi = dsg.u_bounds(params)
+    u0 = dsg.baseline_u(params, model)
+    des = dsg.make_design(params, model, design_points, replicates, seed, design_seed)
+    nodes = dsg.run_design(ms, model, des, size, cache, experiments)
+    F = np.array([fm.values(nd["values"], censored_as_nan=True) for nd in nodes])
+    err2 = np.array([_feature_errors(fm, nd) for nd in nodes])
+    failed = np.array([bool(nd["failed"]) or nd["jammed"] for nd in nodes])
+    em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params))
+    return Study(fm, cands, params, lo, hi, u0, des, nodes, em)
+
+
 def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0, candidates=None, cache=None,
              experiments=None, replicates: int = 4, design_points: int = 16, pairs: bool = True,
              margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0) -> dict:
@@ -181,29 +218,15 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     dict
         See the module docstring for the schema.
     """
-    if replicates < 2:
-        raise ValueError(f"replicates must be >= 2 (their scatter is part of the noise model), got {replicates}")
-    if design_points < 0:
-        raise ValueError(f"design_points must be >= 0, got {design_points}")
     if data_realisations < 0:
         raise ValueError(f"data_realisations must be >= 0, got {data_realisations}")
     ms = as_set(mset)
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     t0 = time.perf_counter()
     misses0, hits0 = cache.misses, cache.hits
-    fm = feature_map(ms)
-    cands = _candidates(candidates)
-    acts_any = {c.name: any(dsg.acts(p, e, s) for p in c.params for e, s in ms.runs()) for c in cands}
-    cands = [c for c in cands if acts_any[c.name]]
-    params = tuple(dict.fromkeys(p for c in cands for p in c.params))
-    lo, hi = dsg.u_bounds(params)
-    u0 = dsg.baseline_u(params, model)
-    des = dsg.make_design(params, model, design_points, replicates, seed, design_seed)
-    nodes = dsg.run_design(ms, model, des, size, cache, experiments)
-    F = np.array([fm.values(nd["values"], censored_as_nan=True) for nd in nodes])
-    err2 = np.array([_feature_errors(fm, nd) for nd in nodes])
-    failed = np.array([bool(nd["failed"]) or nd["jammed"] for nd in nodes])
-    em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params))
+    st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points, design_seed)
+    fm, cands, params, lo, hi, u0, des, nodes, em = (st.fm, st.cands, st.params, st.lo, st.hi, st.u0, st.design,
+                                                     st.nodes, st.emulator)
     f, cov, cens = measured(ms, fm)
     noise_factor = 0.0 if data_realisations == 0 else 1.0 / data_realisations
     pb = Problem(f, cov, cens, em, u0, noise_factor)

@@ -447,19 +447,55 @@ def _box_run_class():
     return BoxRun
 
 
+def window_stats(series, t_open: float, window_s) -> dict:
+    """Batch means of a run's time series (``timeseries.csv``) over a fixed window [t0, t1] s after opening,
+    in the form of the summary's ``steady`` block (what a measurement with a fixed averaging window sees)."""
+    import csv
+
+    from taichi_dem.exchanger import SERIES_AREAS
+    from taichi_dem.sensors import batch_mean
+
+    with open(series, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] == "discharge"
+                and t_open + float(window_s[0]) - 1e-9 <= float(r["t_s"]) <= t_open + float(window_s[1]) + 1e-9]
+    if len(rows) < 4:
+        return {"detected": False, "reason": f"only {len(rows)} samples in the window {list(window_s)} s"}
+
+    def col(k):
+        return [float(r[k]) for r in rows]
+
+    out = {"detected": True, "start_s": float(rows[0]["t_s"]), "end_s": float(rows[-1]["t_s"]),
+           "samples": len(rows)}
+    for key, c in (("mass_flow_gps", "mass_flow_gps"), ("particles", "n_particles")):
+        m, e, _ = batch_mean(col(c))
+        out[key] = {"mean": m, "stderr": e}
+    out["area_velocity_mm_s"] = {}
+    for a in SERIES_AREAS:
+        layers = {}
+        for layer in ("wall", "bulk"):
+            m, e, _ = batch_mean(col(f"v_{a}_{layer}_mm_s"))
+            layers[layer] = {"mean": m, "stderr": e}
+        if any(np.isfinite(v["mean"]) for v in layers.values()):
+            out["area_velocity_mm_s"][a] = layers
+    return out
+
+
 def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
     """Steady discharge of the exchanger: mass flow, area velocities and retained particle count.
 
     A thin wrapper around :func:`taichi_dem.exchanger.run_exchanger`: builds a RunConfig from ``model`` (the
     ``[model]`` section), ``setup["particles"]``, the apparatus ``setup["geometry"]`` (a preset name, or a
-    geometry block written to ``geometry.toml`` in the run folder), ``outlet_width_mm`` and ``discharge_s``,
-    fills (lattice), opens the slot with recycling and reads the summary's steady-state means (MSER-5 window,
-    batch means): mass flow [kg/s], area velocities a–d in the wall or bulk layer [m/s, downward positive],
-    particles retained. Velocity observables with an explicit box (``x_mm``, ``z_mm``) are measured the same
+    geometry block written to ``geometry.toml`` in the run folder), ``outlet_width_mm``, ``settle_s``,
+    ``discharge_s`` and ``recycle``, fills (lattice), opens the slot (re-inserting the discharged particles at
+    the top unless ``recycle`` is false) and reads the steady-state means (MSER-5 window, or the fixed
+    ``window_s = [t0, t1]`` s after opening, :func:`window_stats`; batch means): mass flow [kg/s], area
+    velocities a–d in the wall or bulk layer [m/s, downward positive], particles retained. Velocity
+    observables with an explicit box (``x_mm``, ``z_mm``) are measured the same
     way (displacement velocities over the sensor interval, same window) by a subclass that samples the boxes.
     A jammed outlet gives mass flow 0 and NaN velocities; ``discharge_jammed`` is 1.
 
-    Sizes: ``full`` — the apparatus, 0.6 s settling, ``discharge_s`` (default 5 s) of discharge; on 2 CPU
+    Sizes (``settle_s`` in the setup overrides the settling time): ``full`` — the apparatus, 0.6 s settling,
+    ``discharge_s`` (default 5 s) of discharge; on 2 CPU
     cores the seed rig takes hours. ``small`` — the ``mini`` preset (80 × 16 × 140 mm, 12 mm slot; NOT a scale
     model: its outlet is widened against clogging) whatever the apparatus, 0.3 s settling, 1.0 s discharge;
     for smoke tests only. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
@@ -489,7 +525,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
     try:
         geom = "mini" if size == "small" else _geometry_arg(setup.get("geometry", "seed"), out)
         run = {"geometry": geom, "seed": int(seed) + 1, "fill": "lattice",
-               "settle_s": 0.3 if size == "small" else 0.6,
+               "settle_s": float(setup.get("settle_s", 0.3 if size == "small" else 0.6)),
+               "recycle": bool(setup.get("recycle", True)),
                "discharge_s": (min(1.0, float(setup.get("discharge_s", 1.0))) if size == "small"
                                else float(setup.get("discharge_s", 5.0)))}
         delta = float(setup.get("outlet_delta_mm", 0.0))
@@ -506,6 +543,9 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
         else:
             runner, summary = None, run_exchanger(cfg, out)
         runtime.reset()
+        if "window_s" in setup and summary["status"] == "ok":
+            summary["steady"] = window_stats(out / "timeseries.csv", summary["discharge"]["opened_at_s"],
+                                             setup["window_s"])
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -535,7 +575,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
                 col = f"box{k_box}_{q['layer']}"
                 k_box += 1
                 rows = [rw[col] for rw in (runner.box_rows if runner else [])
-                        if rw["phase"] == "discharge" and ok and rw["t_s"] >= st["start_s"] - 1e-9]
+                        if rw["phase"] == "discharge" and ok
+                        and st["start_s"] - 1e-9 <= rw["t_s"] <= st.get("end_s", math.inf) + 1e-9]
                 bm = batch_mean(rows) if rows else (math.nan, math.nan, 0)
                 res[q["name"]] = 1e-3 * bm[0]
                 res[q["name"] + ".err"] = 1e-3 * bm[1] if math.isfinite(bm[1]) else 0.0

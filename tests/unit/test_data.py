@@ -99,6 +99,13 @@ def edit(fn):
     (lambda d: d["apparatus"].update(geometry={"width_mm": 100.0}), "missing key"),
     (lambda d: d.update(extra={}), "extra"),
     (lambda d: d["observable"][2].update(name="v_a_wall"), "duplicate"),
+    (lambda d: d["observable"][8].update(censored="maybe"), "observable.censored"),
+    (lambda d: d["particles"].update(size_spread=1.5), "particles.size_spread"),
+    (lambda d: d["particles"].update(size_distribution="lognormal"), "particles.size_distribution"),
+    (lambda d: d["observable"][0]["setup"].update(window_s=[2.0, 1.0]), "setup.window_s"),
+    (lambda d: d["observable"][0]["setup"].update(window_s=3.0), "setup.window_s"),
+    (lambda d: d["observable"][0]["setup"].update(recycle="no"), "setup.recycle"),
+    (lambda d: d["observable"][0]["setup"].update(settle_s=-1.0), "setup.settle_s"),
 ])
 def test_validation_errors_name_the_key(change, key):
     with pytest.raises(DataError, match=key.replace(".", r"\.").replace("(", r"\(")):
@@ -122,6 +129,43 @@ def test_geometry_block_and_explicit_box():
     bad["apparatus"]["geometry"]["wall_material"] = "wood"
     with pytest.raises(DataError, match="wall_material"):
         measurement_set_from_dict(bad)
+
+
+def test_censored_values_size_spread_and_discharge_window():
+    def change(d):
+        d["observable"][8].update(value=30.0, uncertainty=1.0, censored="above", note="did not arrive in 30 s")
+        d["particles"].update(size_spread=0.1, size_distribution="uniform_radius")
+        d["observable"][0]["setup"].update(window_s=[1.0, 4.0], recycle=False, settle_s=0.8)
+
+    s = measurement_set_from_dict(edit(change))
+    assert s["rolling_time"].censored == "above" and s["mass_flow"].censored == ""
+    assert s.particles["size_spread"] == 0.1
+    # the flow's own averaging window makes it a run of its own, apart from the velocities'
+    runs = [setup for exp, setup in s.runs() if exp == "discharge"]
+    assert len(runs) == 2 and any(r.get("window_s") == (1.0, 4.0) and r["recycle"] is False for r in runs)
+
+
+def test_window_stats_average_a_fixed_window(tmp_path):
+    import csv
+
+    from sweeps.experiments import window_stats
+
+    p = tmp_path / "timeseries.csv"
+    cols = ["t_s", "phase", "mass_flow_gps", "n_particles"] + [f"v_{a}_{lay}_mm_s" for a in "abcd"
+                                                                 for lay in ("wall", "bulk")]
+    with p.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for k in range(60):
+            t = 0.5 + 0.05 * k
+            q = 100.0 if t < 1.0 else 50.0  # a transient, then 50 g/s
+            w.writerow({"t_s": t, "phase": "discharge", "mass_flow_gps": q, "n_particles": 1000,
+                        **{c: 2.0 for c in cols[4:]}})
+    st = window_stats(p, 0.5, [1.0, 2.0])
+    assert st["detected"] and st["mass_flow_gps"]["mean"] == pytest.approx(50.0)
+    assert st["start_s"] == pytest.approx(1.5) and st["end_s"] == pytest.approx(2.5)
+    assert st["area_velocity_mm_s"]["a"]["wall"]["mean"] == pytest.approx(2.0)
+    assert not window_stats(p, 0.5, [10.0, 11.0])["detected"]
 
 
 def test_missing_file():
