@@ -7,8 +7,10 @@ config's (``[model.particle_glass] friction = 0.5``); ``None`` means the default
 
 * ``cmd_validate(data, model, out, size, seed)`` -> ``validation.json``, ``validation.md``
 * ``cmd_calibrate(data, params, observables, budget, model, out, size, seed)`` -> ``calibration.json/.md``
-* ``cmd_diagnose(data, model, out, size, seed, budget_per_candidate, observables, cache)`` ->
-  ``diagnosis.json/.md``
+* ``cmd_diagnose(data, model, out, size, seed, observables, cache, replicates, design_points, margin, pairs,
+  data_realisations)`` -> ``diagnosis.json/.md``
+* ``cmd_selftest(out, size, seed, cache, replicates, design_points, margin, pairs, strengths, controls,
+  data_seed, candidates)`` -> ``selftest.json/.md`` (error rates of the diagnosis)
 * ``cmd_experiment(name, params, out, size, seed)`` -> ``experiment.json``: ``params`` are ``k=v`` strings;
   a dotted key sets the model (``particle_glass.friction=0.5``, ``all.rolling_friction=0.03``) or a setup
   knob (``particles.size_spread=0.1``, ``apparatus.outlet_delta_mm=-1``), a plain key sets the experiment's
@@ -75,15 +77,35 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 
 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
-                 seed: int = 0, budget_per_candidate: int = 4, observables: list[str] | None = None,
-                 cache: str | None = None, replicates: int = 1) -> str:
+                 seed: int = 0, observables: list[str] | None = None, cache: str | None = None,
+                 replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
+                 data_realisations: float = 1.0) -> str:
     from sweeps.diagnose import diagnose, markdown
 
-    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed,
-                 budget_per_candidate=budget_per_candidate, cache=cache, replicates=replicates)
+    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, cache=cache,
+                 replicates=replicates, design_points=design_points, margin=margin, pairs=pairs,
+                 data_realisations=data_realisations)
     _write(out, "diagnosis", r, markdown(r))
     c = r["cause"]
-    return f"{r['set']}: {c['name'] or c['status']} — {c['evidence']} ({r['runs']} runs, {r['elapsed_s']:.0f} s)"
+    what = c["name"] or (f"ambiguous between {' and '.join(c['tied'])}" if c["status"] == "ambiguous" else c["status"])
+    return f"{r['set']}: {what} — {c['evidence']} ({r['runs']} runs, {r['elapsed_s']:.0f} s)"
+
+
+def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 0, cache: str | None = None,
+                 replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
+                 strengths: tuple[float, ...] = (3.0, 6.0), controls: int = 2, data_seed: int = 10_000,
+                 candidates: list[str] | None = None) -> str:
+    """The diagnosis' error rates on the mini-rig layout (:mod:`sweeps.studies.selftest`)."""
+    from sweeps.studies import blindset
+    from sweeps.studies.selftest import markdown, self_test
+
+    r = self_test(blindset.layout(), blindset.MODEL, size=size, candidates=candidates, strengths=strengths,
+                  controls=controls, seed=seed, data_seed=data_seed, cache=cache, replicates=replicates,
+                  design_points=design_points, margin=margin, pairs=pairs)
+    _write(out, "selftest", r, markdown(r))
+    right = sum(row["right"] for row in r["matrix"].values())
+    return (f"self-test: {right} of {len(r['cases'])} sets right; 95 % interval covers {r['coverage']['covered']} of "
+            f"{r['coverage']['of']}; {r['elapsed_s']:.0f} s -> {out}/selftest.md")
 
 
 def cmd_experiment(name: str, params: list[str] | None = None, out: Path = Path("experiment"), size: str = "full",

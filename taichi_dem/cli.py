@@ -278,17 +278,34 @@ def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
 
 
 @app.command()
-def diagnose(data: Annotated[str, typer.Argument(help="Measurement set")], model: ModelOpt = None,
-             observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
-             budget: Annotated[int, typer.Option("--budget", help="Model runs per candidate")] = 4,
-             replicates: Annotated[int, typer.Option("--replicates", min=1,
-                                                     help="Baseline seeds (their spread floors σ_pred)")] = 1):
-    """What the model gets wrong, which candidate extension explains it, and the gain."""
-    from sweeps.commands import cmd_diagnose
+def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (not with --self-test)")] = None,
+             model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
+             seed: SeedOpt = None,
+             replicates: Annotated[int, typer.Option("--replicates", min=2,
+                                                     help="Baseline runs with independent fill seeds")] = 4,
+             design_points: Annotated[int, typer.Option("--design-points", min=0,
+                                                        help="Latin-hypercube nodes over the candidates")] = 16,
+             margin: Annotated[float, typer.Option("--margin", help="Score margin a cause must win by")] = 4.0,
+             pairs: Annotated[bool, typer.Option("--pairs/--no-pairs", help="Also two effects at once")] = True,
+             data_realisations: Annotated[float, typer.Option(
+                 "--data-realisations", help="Fills the data average (0: their σ includes the scatter)")] = 1.0,
+             cache: Annotated[str | None, typer.Option("--cache", help="Run cache folder shared by data sets")] = None,
+             self_test: Annotated[bool, typer.Option(
+                 "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
+             controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2):
+    """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
+    from sweeps.commands import cmd_diagnose, cmd_selftest
 
+    if self_test:
+        _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
+                      seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
+                      margin=margin, pairs=pairs, controls=controls)
+        return
+    if data is None:
+        _fail("diagnose needs a measurement set (or --self-test)")
     _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
-                  seed=seed or 0, budget_per_candidate=budget, observables=_names(observables),
-                  replicates=replicates)
+                  seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
+                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations)
 
 
 @app.command()

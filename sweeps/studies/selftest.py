@@ -5,7 +5,7 @@ Procedure (a parametric bootstrap of the whole pipeline):
 1. The diagnosis' own design of the layout is run (or read from the cache) once; its emulator gives each
    candidate's sensitivity. A hidden value is set where the candidate moves its most sensitive feature by
    ``s`` standard deviations of ONE data set (σ² = measurement + realisation scatter), for each s of
-   ``strengths`` (default 3 and 6), on the side of the baseline where its range is longer.
+   ``strengths`` (default 3 and 6), on the side of the baseline that reaches it sooner (:func:`hidden_value`).
 2. Each case is a new simulation with that value, from its own fill seed (``data_seed`` onwards, never one
    of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma`` of each observable. The
    controls are simulations of the baseline from further unused seeds.
@@ -42,22 +42,29 @@ def _sigma_one_set(st, ms_values: dict, rel_sigma: dict, quantities: dict) -> np
 def hidden_value(st, param: str, strength: float, sigma: np.ndarray) -> tuple[float, str, float]:
     """The value of ``param`` (others at the baseline) that moves its most sensitive feature by ``strength`` σ.
 
-    Returns (value, feature, strength reached): at the far end of the range if even that is weaker.
+    Both sides of the baseline are searched; the side that reaches the strength nearer the baseline (in
+    units of the range) wins, else the side that gets closest. Returns (value, feature, strength reached).
     """
     i = st.params.index(param)
     u0 = st.u0
-    side_hi = (st.hi[i] - u0[i]) >= (u0[i] - st.lo[i])
-    end = st.hi[i] if side_hi else st.lo[i]
-    ts = np.linspace(0.0, 1.0, 401)[1:]
-    u = np.tile(u0, (len(ts), 1))
-    u[:, i] = u0[i] + ts * (end - u0[i])
     mu0, _ = st.emulator.predict(u0[None, :])
-    mu, _ = st.emulator.predict(u)
-    d = np.abs(mu - mu0) / sigma
-    dmax = d.max(1)
-    k = int(np.argmax(dmax >= strength)) if np.any(dmax >= strength) else len(ts) - 1
-    feat = st.fm.names[int(np.argmax(d[k]))]
-    return dsg.from_u(param, float(u[k, i])), feat, float(dmax[k])
+    best = None
+    for end in (st.lo[i], st.hi[i]):
+        if end == u0[i]:
+            continue
+        ts = np.linspace(0.0, 1.0, 401)[1:]
+        u = np.tile(u0, (len(ts), 1))
+        u[:, i] = u0[i] + ts * (end - u0[i])
+        mu, _ = st.emulator.predict(u)
+        d = np.abs(mu - mu0) / sigma
+        dmax = d.max(1)
+        hit = np.any(dmax >= strength)
+        k = int(np.argmax(dmax >= strength)) if hit else int(np.argmax(dmax))
+        dist = abs(u[k, i] - u0[i]) / (st.hi[i] - st.lo[i])
+        key = (not hit, dist if hit else -dmax[k])
+        if best is None or key < best[0]:
+            best = (key, dsg.from_u(param, float(u[k, i])), st.fm.names[int(np.argmax(d[k]))], float(dmax[k]))
+    return best[1], best[2], best[3]
 
 
 def synthetic_set(ms_layout: dict, model: dict, values: dict, size: str, seed: int, cache: EvalCache,

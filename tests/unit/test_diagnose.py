@@ -183,3 +183,27 @@ def test_ambiguity_names_a_separating_measurement():
 def test_bad_options_are_errors():
     with pytest.raises(ValueError, match="replicates"):
         diagnose(layout(), {}, experiments=FAKE, replicates=1)
+
+
+def test_self_test_tabulates_hidden_cases_and_controls(cache):
+    from sweeps.studies.selftest import markdown, self_test
+
+    r = self_test(layout(), {}, size="full", candidates=["glass_wall_friction", "outlet_width"], strengths=(4.0,),
+                  controls=1, cache=cache, experiments=FAKE, replicates=4, design_points=24, data_seed=500)
+    assert set(r["matrix"]) == {"glass_wall_friction @ 4σ", "outlet_width @ 4σ", "control"}
+    assert all(sum(row.values()) == 1 for row in r["matrix"].values())
+    for c in r["cases"][:2]:
+        assert c["reached"] == pytest.approx(4.0, rel=0.05) and c["seed"] >= 500  # strength as asked
+    assert r["matrix"]["glass_wall_friction @ 4σ"]["right"] == 1 and r["matrix"]["control"]["right"] == 1
+    assert "| control |" in markdown(r)
+    with pytest.raises(ValueError, match="overlaps"):
+        self_test(layout(), {}, experiments=FAKE, data_seed=3)
+
+
+def test_cli_diagnose_needs_a_set_or_self_test():
+    from typer.testing import CliRunner
+
+    from taichi_dem.cli import app
+
+    res = CliRunner().invoke(app, ["diagnose"])
+    assert res.exit_code == 2 and "--self-test" in res.output
