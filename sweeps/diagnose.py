@@ -11,8 +11,8 @@ Procedure
    physical ranges, each node one run with its own seed. Runs are cached
    (:class:`sweeps.validate.EvalCache`): data sets diagnosed with the same layout, model and seed share them.
 3. **Emulator** (:mod:`sweeps.studies.emulator`): a quadratic surface per feature over the design, with
-   a noise term (the realisation scatter of one run: the largest of the replicates' variance, the fit's
-   residual mean square and the runs' own batch-mean errors) and the surface's own predictive variance.
+   a noise term (the realisation scatter of one run: the larger of the replicates' variance and the fit's
+   residual mean square) and the surface's own predictive variance.
    Failed or jammed runs are data: left out of the surfaces of the features they lack, and a fit among
    them is flagged.
 4. **Model choice** (:mod:`sweeps.studies.selection`): every single candidate and every pair of them is

@@ -11,9 +11,11 @@ has coefficients. β by least squares; the prediction at x has mean b(x)ᵀβ an
 σ_f² b(x)ᵀ(BᵀB)⁻¹b(x) (the emulator's own uncertainty, which shrinks with the number of nodes), and a
 NEW realisation at x scatters by σ_f² on top of that.
 
-Noise term σ_f²: the largest of (i) the replicates' sample variance at the baseline (pure realisation
-scatter, R − 1 degrees of freedom), (ii) the fit's residual mean square (realisation scatter plus lack of
-fit, N − p degrees of freedom) and (iii) the mean squared within-run error the runs report (batch means).
+Noise term σ_f²: the larger of (i) the replicates' sample variance at the baseline (pure realisation
+scatter, R − 1 degrees of freedom) and (ii) the fit's residual mean square (realisation scatter plus lack of
+fit, N − p degrees of freedom); both already contain each run's within-run noise. (iii) The mean squared
+within-run error the runs report (batch means of a short window: a noisy estimate) joins the maximum only
+when the fit has fewer than 3 residual degrees of freedom.
 For a deterministic feature (one sphere on a bar) all three are ~0; a floor of 1e-6 of the feature's
 spread keeps the algebra regular.
 
@@ -67,7 +69,10 @@ class FeatureSurface:
         e2 = err2[ok] if err2 is not None else np.zeros(1)
         self.run_var = float(np.nanmean(e2)) if np.any(np.isfinite(e2)) else 0.0
         floor = (1e-6 * (np.ptp(y[ok]) + abs(float(np.mean(y[ok]))) + 1e-30)) ** 2
-        self.noise_var = max(self.resid_ms, self.rep_var, self.run_var, floor)
+        # the replicates and the residuals see the whole realisation scatter, within-run noise included; the
+        # runs' batch-mean errors (from a handful of batches) only stand in when those have too few dof
+        few = self.n - self.p < 3
+        self.noise_var = max(self.resid_ms, self.rep_var, self.run_var if few else 0.0, floor)
         self.ginv = np.linalg.pinv(B.T @ B)
         self.replicates = int(len(reps))
 

@@ -107,6 +107,24 @@ def outcome(result: dict, truth: str | None) -> str:
     return "none"
 
 
+def plan(st, ms, rel_sigma: dict, strengths=(3.0, 6.0), controls: int = 2, data_seed: int = 10_000) -> list[dict]:
+    """The cases of a self-test: each candidate at each strength, then the controls, with their fill seeds."""
+    reps = [nd["values"] for nd, r in zip(st.nodes, st.design.replicate, strict=True) if r]
+    base_vals = {o.name: float(np.mean([v[o.name] for v in reps])) for o in ms.observables}
+    sigma = _sigma_one_set(st, base_vals, rel_sigma, {o.name: o.quantity for o in ms.observables})
+    cases = []
+    for c in st.cands:
+        p = c.params[0]
+        for s in strengths:
+            v, feat, reached = hidden_value(st, p, s, sigma)
+            cases.append({"truth": c.name, "param": p, "value": v, "strength": s, "reached": reached,
+                          "feature": feat, "seed": data_seed + len(cases)})
+    for _ in range(controls):
+        cases.append({"truth": None, "param": None, "value": None, "strength": 0.0, "reached": 0.0,
+                      "feature": None, "seed": data_seed + len(cases)})
+    return cases
+
+
 COLUMNS = ("right", "wrong", "ambiguous_with_truth", "ambiguous_without", "none")
 
 
@@ -127,22 +145,7 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
                          f"{seed + replicates + design_points - 1}")
     ms = as_set(layout)
     st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points)
-    reps = [nd["values"] for nd, r in zip(st.nodes, st.design.replicate, strict=True) if r]
-    base_vals = {o.name: float(np.mean([v[o.name] for v in reps])) for o in ms.observables}
-    sigma = _sigma_one_set(st, base_vals, rel_sigma, {o.name: o.quantity for o in ms.observables})
-    cases = []
-    k = 0
-    for c in st.cands:
-        p = c.params[0]
-        for s in strengths:
-            v, feat, reached = hidden_value(st, p, s, sigma)
-            cases.append({"truth": c.name, "param": p, "value": v, "strength": s, "reached": reached,
-                          "feature": feat, "seed": data_seed + k})
-            k += 1
-    for _ in range(controls):
-        cases.append({"truth": None, "param": None, "value": None, "strength": 0.0, "reached": 0.0,
-                      "feature": None, "seed": data_seed + k})
-        k += 1
+    cases = plan(st, ms, rel_sigma, strengths, controls, data_seed)
     for case in cases:
         vals = {case["param"]: case["value"]} if case["param"] else {}
         d = synthetic_set(layout, model, vals, size, case["seed"], cache, rel_sigma, experiments,
