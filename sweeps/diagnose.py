@@ -13,8 +13,8 @@ Procedure
 3. **Emulator** (:mod:`sweeps.studies.emulator`): a quadratic surface per feature over the design, with
    a noise term (the realisation scatter of one run: the larger of the replicates' variance and the fit's
    residual mean square) and the surface's own predictive variance.
-   Failed or jammed runs are data: left out of the surfaces of the features they lack, and a fit among
-   them is flagged.
+   Failed, jammed or clogging runs (flow below a quarter of the replicates') are data: left out of the
+   surfaces of the features they lack or cannot be fitted with, and a fit among them is flagged.
 4. **Model choice** (:mod:`sweeps.studies.selection`): every single candidate and every pair of them is
    scored by K-fold prediction over the features (fit on all but one, predict it; the posterior-predictive
    log density, no added penalty); weights ∝ exp(−score/2). A cause is named only when it beats the
@@ -124,6 +124,24 @@ def _feature_errors(fm, node: dict) -> np.ndarray:
     return out
 
 
+#: a discharge whose flow is below this fraction of the replicates' mean is clogging, not flowing
+CLOG_FRACTION = 0.25
+
+
+def _clogged(fm, F: np.ndarray, replicate: np.ndarray, i: int) -> list[str]:
+    """The discharge setups (feature groups) in which node i clogs: its flow level below ``CLOG_FRACTION`` of
+    the replicates' mean. Intermittent clogging is a different regime from the flow a quadratic surface
+    follows: those nodes are kept as data (jammed / clogged) but not fitted."""
+    out = []
+    for k, ft in enumerate(fm.features):
+        if ft.kind != "level":
+            continue
+        ref = np.nanmean(F[replicate, k])
+        if np.isfinite(F[i, k]) and F[i, k] < ref + math.log(CLOG_FRACTION):
+            out.append(ft.setup)
+    return out
+
+
 def _active(fm, ms, params) -> np.ndarray:
     """features x params: whether the parameter can act on the experiment of the feature's observables."""
     where = {}
@@ -173,7 +191,12 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
     nodes = dsg.run_design(ms, model, des, size, cache, experiments)
     F = np.array([fm.values(nd["values"], censored_as_nan=True) for nd in nodes])
     err2 = np.array([_feature_errors(fm, nd) for nd in nodes])
-    failed = np.array([bool(nd["failed"]) or nd["jammed"] for nd in nodes])
+    for i, nd in enumerate(nodes):
+        nd["clogged"] = _clogged(fm, F, des.replicate, i)
+        for k, ft in enumerate(fm.features):
+            if ft.setup in nd["clogged"]:
+                F[i, k] = np.nan
+    failed = np.array([bool(nd["failed"]) or nd["jammed"] or bool(nd["clogged"]) for nd in nodes])
     em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params))
     return Study(fm, cands, params, lo, hi, u0, des, nodes, em)
 
@@ -322,7 +345,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
             "design": {"params": list(params),
                        "nodes": [{"u": {p: phys(p, x) for p, x in zip(params, des.u[i], strict=True)},
                                   "seed": int(des.seeds[i]), "replicate": bool(des.replicate[i]),
-                                  "failed": nodes[i]["failed"], "jammed": nodes[i]["jammed"]}
+                                  "failed": nodes[i]["failed"], "jammed": nodes[i]["jammed"],
+                                  "clogged": bool(nodes[i]["clogged"])}
                                  for i in range(des.n)],
                        "emulator": {n: s.summary() for n, s in zip(names, em.surfaces, strict=True)}},
             "baseline": {"score": base["score"], "chi2": base["chi2"], "chi2_p95": base["chi2_p95"],

@@ -207,3 +207,19 @@ def test_cli_diagnose_needs_a_set_or_self_test():
 
     res = CliRunner().invoke(app, ["diagnose"])
     assert res.exit_code == 2 and "--self-test" in res.output
+
+
+def test_clogging_nodes_are_data_not_fitted():
+    # below 10 mm of slot the fake rig clogs intermittently: a trickle, 3 % of the flow
+    def clogging(model, setup, size="full", seed=0):
+        out = fake_discharge(model, setup, size, seed)
+        if setup.get("outlet_delta_mm", 0.0) < -2.0:
+            out = {k: v * 0.03 if not k.startswith("packing") else v for k, v in out.items()}
+        return out
+
+    fakes = dict(FAKE, discharge=clogging)
+    r = diagnose(synthetic({}, 951), {}, experiments=fakes, replicates=4, design_points=24)
+    clogged = [n for n in r["design"]["nodes"] if n["clogged"]]
+    assert clogged and all(n["u"]["apparatus.outlet_delta_mm"] < -2.0 for n in clogged)
+    assert r["design"]["emulator"]["level:mass_flow"]["nodes"] == 28 - len(clogged)
+    assert r["cause"]["status"] == "no cause needed", r["cause"]
