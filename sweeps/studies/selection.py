@@ -11,7 +11,7 @@ uncertainties already include it) and var_emu the emulator's own uncertainty. A 
 contributes log Φ((bound − μ)/s) instead of a Gaussian term (it comes from a run of its own, so it is
 taken as independent of the others).
 
-Posterior. u uniform over the candidate's physical ranges (:data:`sweeps.studies.design.RANGES`), on a grid
+Posterior. u uniform over the candidate's physical ranges (:data:`sweeps.studies.sampling.RANGES`), on a grid
 (121 points in one dimension, 41² in two). The fitted value is the posterior median with 68 % and 95 %
 central credible intervals; a 95 % interval that reaches a range bound is reported (``at_bound``).
 

@@ -9,7 +9,7 @@ Procedure (a parametric bootstrap of the whole pipeline):
 2. Each case is a new simulation with that value, from its own fill seed (``data_seed`` onwards, never one
    of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma`` of each observable. The
    controls are simulations of the baseline from further unused seeds.
-3. Every set goes through one and the same :func:`sweeps.diagnose.diagnose` call (same options, same cache).
+3. Every set goes through one and the same :func:`sweeps.studies.diagnose.diagnose` call (same options, same cache).
 4. Outcome per set: ``right`` (the hidden effect named), ``wrong`` (another cause named), ``ambiguous``
    (with / without the truth among the tied), ``none`` (no cause named: "no cause needed" or "none
    explains"); for a control, "no cause needed" is right. Coverage: how often the named right cause's 95 %
@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from sweeps.calibrate import current_value
-from sweeps.data import QUANTITIES
-from sweeps.studies import design as dsg
-from sweeps.validate import EvalCache, as_set
+from sweeps.studies import sampling as dsg
+from sweeps.studies.calibrate import current_value
+from sweeps.studies.data import QUANTITIES
+from sweeps.studies.validate import EvalCache, as_set
 
 
 def _sigma_one_set(st, ms_values: dict, rel_sigma: dict, quantities: dict) -> np.ndarray:
@@ -133,8 +133,8 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
               data_seed: int = 10_000, cache=None, experiments=None, replicates: int = 4,
               design_points: int = 16, **options) -> dict:
     """Run the self-test (module docstring). Returns the cases, the confusion matrix and the coverage."""
-    from sweeps.diagnose import coverage, diagnose, prepare
     from sweeps.studies.blindset import REL_SIGMA
+    from sweeps.studies.diagnose import coverage, diagnose, prepare
 
     t0 = time.perf_counter()
     rel_sigma = dict(rel_sigma or REL_SIGMA)

@@ -19,16 +19,15 @@ simulator never reuses old runs; ``TDEM_BLIND_CACHE`` points it elsewhere).
 """
 
 import hashlib
-import inspect
 import os
 from pathlib import Path
 
 import pytest
 
-from sweeps.diagnose import coverage, diagnose
 from sweeps.studies import blindset
+from sweeps.studies.diagnose import coverage, diagnose
 from sweeps.studies.selftest import synthetic_set
-from sweeps.validate import EvalCache
+from sweeps.studies.validate import EvalCache
 
 SMALL = {"candidates": ["glass_wall_friction", "outlet_width", "rolling_resistance"], "replicates": 3,
          "design_points": 8}
@@ -36,15 +35,17 @@ FULL = {"candidates": None, "replicates": 4, "design_points": 16}
 
 
 def _source_hash() -> str:
+    """A hash of everything that makes a run: the engine, the geometry, the exchanger run and the experiments."""
     import geometry
+    import sweeps
     import taichi_dem
-    from sweeps import experiments
 
+    root = Path(sweeps.__file__).parent
+    files = [p for pkg in (taichi_dem, geometry) for p in sorted(Path(pkg.__file__).parent.rglob("*.py"))]
+    files += [root / "run.py", root / "sensors.py", root / "config.py", root / "studies" / "experiments.py"]
     h = hashlib.sha256()
-    for pkg in (taichi_dem, geometry):
-        for p in sorted(Path(pkg.__file__).parent.rglob("*.py")):
-            h.update(p.read_bytes())
-    h.update(Path(inspect.getfile(experiments)).read_bytes())
+    for p in files:
+        h.update(p.read_bytes())
     return h.hexdigest()[:12]
 
 

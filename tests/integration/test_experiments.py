@@ -1,4 +1,4 @@
-"""Virtual experiments at size="small" (sweeps/experiments.py), against theory where there is one.
+"""Virtual experiments at size="small" (sweeps/studies/experiments.py), against theory where there is one.
 
 Each run takes seconds to ~25 s on a busy 2-core machine (kernels compile on a process's first run).
 """
@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sweeps.experiments import (
+from sweeps.studies.experiments import (
     EXPERIMENTS,
     mu_r_from_rolling_time,
     run_beaker,

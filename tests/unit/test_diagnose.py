@@ -18,11 +18,11 @@ import math
 import numpy as np
 import pytest
 
-from sweeps.calibrate import apply
-from sweeps.diagnose import coverage, diagnose
 from sweeps.studies import features as feat
+from sweeps.studies.calibrate import apply
+from sweeps.studies.diagnose import coverage, diagnose
 from sweeps.studies.emulator import FeatureSurface
-from sweeps.validate import EvalCache, as_set, validate
+from sweeps.studies.validate import EvalCache, as_set, validate
 
 BASE_PP = {"friction": 0.268, "rolling_friction": 0.001, "cohesion": 0.0}
 
@@ -203,7 +203,7 @@ def test_self_test_tabulates_hidden_cases_and_controls(cache):
 def test_cli_diagnose_needs_a_set_or_self_test():
     from typer.testing import CliRunner
 
-    from taichi_dem.cli import app
+    from sweeps.cli import app
 
     res = CliRunner().invoke(app, ["diagnose"])
     assert res.exit_code == 2 and "--self-test" in res.output
