@@ -284,7 +284,7 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
              replicates: Annotated[int, typer.Option("--replicates", min=2,
                                                      help="Baseline runs with independent fill seeds")] = 4,
              design_points: Annotated[int, typer.Option("--design-points", min=0,
-                                                        help="Latin-hypercube nodes over the candidates")] = 16,
+                                                        help="Space-filling design nodes over the candidates")] = 16,
              margin: Annotated[float, typer.Option("--margin", help="Score margin a cause must win by")] = 4.0,
              pairs: Annotated[bool, typer.Option("--pairs/--no-pairs", help="Also two effects at once")] = True,
              data_realisations: Annotated[float, typer.Option(

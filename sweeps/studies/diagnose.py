@@ -7,9 +7,10 @@ Procedure
    boxes' shares of the flow; rolling times as 1/t²; the rest as they are — with the data's measurement
    covariance.
 2. **Design** (:mod:`sweeps.studies.sampling`): ``replicates`` runs of the baseline model with independent
-   fill seeds and a Latin hypercube of ``design_points`` nodes over ALL candidates' parameters within their
-   physical ranges, each node one run with its own seed. Runs are cached
-   (:class:`sweeps.studies.validate.EvalCache`): data sets diagnosed with the same layout, model and seed share them.
+   fill seeds and a space-filling (scrambled Halton) set of ``design_points`` nodes over ALL candidates'
+   parameters within their physical ranges, each node one run with its own seed. Runs are cached
+   (:class:`sweeps.studies.validate.EvalCache`): data sets diagnosed with the same layout, model and seed
+   share them.
 3. **Emulator** (:mod:`sweeps.studies.emulator`): a quadratic surface per feature over the design, with
    a noise term (the realisation scatter of one run: the larger of the replicates' variance and the fit's
    residual mean square) and the surface's own predictive variance.
@@ -214,8 +215,9 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     size : {"full", "small"}
         Passed to every experiment.
     seed : int
-        Base fill seed: the replicates run with ``seed .. seed + replicates − 1``, the design nodes with the
-        following ``design_points`` seeds. Data meant to test the diagnosis must come from other seeds.
+        Base fill seed: the replicates run with ``seed .. seed + replicates − 1``, the design nodes with
+        ``seed + 1000 ..`` (:func:`sweeps.studies.sampling.diagnosis_seeds`). Data meant to test the diagnosis
+        must come from other seeds.
     candidates : list of names, dict of Candidate, or None
         Default: all of :data:`CANDIDATES`.
     cache : dict, directory or EvalCache, optional
@@ -225,7 +227,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     replicates : int
         Baseline runs with independent seeds (at least 2: their scatter is part of the noise term).
     design_points : int
-        Latin-hypercube nodes over the candidates' parameters.
+        Space-filling (scrambled Halton) nodes over the candidates' parameters.
     pairs : bool
         Also score every two candidates at once.
     margin : float
@@ -234,7 +236,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         How many independent realisations (fills) the data average: the realisation scatter of the data is
         σ²_noise / n; 0 when the data's uncertainties already include it.
     design_seed : int
-        Seed of the Latin hypercube.
+        Seed of the scrambled Halton sequence.
 
     Returns
     -------

@@ -2,19 +2,24 @@
 
 Design
 ------
-A Latin hypercube (:class:`scipy.stats.qmc.LatinHypercube`, centred-discrepancy optimised, fixed seed) of
-``n_points`` points in the unit cube of the parameters, mapped onto each parameter's range in its search
-scale u (:class:`Range`). The replicates at the baseline value u₀ (independent fill seeds) are part of the
-design: every node, replicate or not, is ONE run with its own seed, so the emulator (:mod:`.emulator`) sees
-the baseline and the design nodes on one footing, with the same realisation noise.
+A scrambled Halton sequence (:class:`scipy.stats.qmc.Halton`, fixed seed): its first ``n_points`` points
+in the unit cube of the parameters, mapped onto each parameter's range in its search scale u
+(:class:`Range`). A low-discrepancy sequence rather than a Latin hypercube because any prefix of it is
+space-filling too: a design of 8 nodes is the first 8 of a design of 16, so a small diagnosis reuses a
+larger one's runs and a design can be extended without discarding any. The replicates at the baseline
+value u₀ (independent fill seeds) are part of the design: every node, replicate or not, is ONE run with its
+own seed, so the emulator (:mod:`.emulator`) sees the baseline and the design nodes on one footing, with the
+same realisation noise.
 
-Seeds: node k of a diagnosis with base seed s runs with seed ``s + k`` (replicates first, k < R). Data sets
-used to test the diagnosis must come from seeds outside ``[s, s + R + n_points)``.
+Seeds: replicate r of a diagnosis with base seed s runs with seed ``s + r``, design node j with
+``s + NODE_SEED_OFFSET + j`` (so the replicates and the nodes of a smaller design are those of a larger one).
+Data sets used to test the diagnosis must come from other seeds (:func:`diagnosis_seeds`).
 
-Projection: a run only sees the parameters that can act on it (:func:`acts`): a single sphere on a steel
-bar does not see glass friction, size spread or the outlet; those are reset to the baseline before the run
-is keyed, so the cache (:class:`sweeps.studies.validate.EvalCache`) shares it between nodes. A run that raises or
-jams is kept as data: ``failed`` / ``jammed`` flags per node (:func:`evaluate_node`).
+Projection: a run only sees the parameters that can act on it (:func:`acts`) and that differ from the
+baseline model's value: a single sphere on a steel bar does not see glass friction, size spread or the
+outlet; those are reset to the baseline before the run is keyed, so the cache
+(:class:`sweeps.studies.validate.EvalCache`) shares it between nodes. A run that raises or jams is kept as
+data: ``failed`` / ``jammed`` flags per node (:func:`evaluate_node`).
 """
 
 from __future__ import annotations
@@ -104,15 +109,25 @@ def acts(param: str, experiment: str, setup: dict) -> bool:
     return True  # all.*
 
 
-def latin_hypercube(names, n_points: int, seed: int = 0) -> np.ndarray:
-    """``n_points`` x len(names) points in u: an optimised Latin hypercube over the parameters' ranges."""
+#: design node j runs with seed base + NODE_SEED_OFFSET + j
+NODE_SEED_OFFSET = 1000
+
+
+def space_filling(names, n_points: int, seed: int = 0) -> np.ndarray:
+    """The first ``n_points`` points (x len(names), in u) of a scrambled Halton sequence over the ranges."""
     from scipy.stats import qmc
 
     lo, hi = u_bounds(names)
     if n_points <= 0:
         return np.zeros((0, len(names)))
-    x = qmc.LatinHypercube(d=len(names), seed=seed, optimization="random-cd").random(n_points)
+    x = qmc.Halton(d=len(names), scramble=True, seed=seed).random(n_points)
     return lo + x * (hi - lo)
+
+
+def diagnosis_seeds(seed: int, replicates: int, n_points: int) -> set[int]:
+    """The fill seeds a diagnosis uses (data meant to test it must avoid them)."""
+    return set(range(seed, seed + replicates)) | set(range(seed + NODE_SEED_OFFSET,
+                                                           seed + NODE_SEED_OFFSET + n_points))
 
 
 @dataclass
@@ -131,12 +146,12 @@ class Design:
 
 def make_design(params, model: dict | None, n_points: int, replicates: int, seed: int = 0,
                 design_seed: int = 0) -> Design:
-    """Replicates at the baseline (seeds ``seed .. seed+R-1``) then the Latin hypercube (following seeds)."""
+    """Replicates at the baseline (seeds ``seed + r``) then the space-filling nodes (``seed + 1000 + j``)."""
     params = tuple(params)
     u0 = baseline_u(params, model)
-    lhs = latin_hypercube(params, n_points, design_seed)
-    u = np.vstack([np.tile(u0, (replicates, 1)), lhs]) if params else np.zeros((replicates + n_points, 0))
-    seeds = seed + np.arange(len(u))
+    pts = space_filling(params, n_points, design_seed)
+    u = np.vstack([np.tile(u0, (replicates, 1)), pts]) if params else np.zeros((replicates + n_points, 0))
+    seeds = np.concatenate([seed + np.arange(replicates), seed + NODE_SEED_OFFSET + np.arange(n_points)])
     rep = np.arange(len(u)) < replicates
     return Design(params, u, seeds, rep)
 
@@ -150,7 +165,7 @@ def evaluate_node(ms, model: dict | None, params, u: np.ndarray, size: str, seed
     failed: list[str] = []
     jammed = False
     for exp, setup in ms.runs():
-        mine = {p: v for p, v in vals.items() if acts(p, exp, setup)}
+        mine = {p: v for p, v in vals.items() if acts(p, exp, setup) and not _at_baseline(p, v, model)}
         m, k = apply(model, None, mine)
         names = [r["name"] for r in setup["observables"]]
         run_seed = 0 if exp in DETERMINISTIC else seed
@@ -164,6 +179,11 @@ def evaluate_node(ms, model: dict | None, params, u: np.ndarray, size: str, seed
         if exp == "discharge":
             jammed |= any(res.get(n, 1.0) == 0.0 for n in names if _quantity(ms, n) == "mass_flow")
     return {"values": out, "failed": failed, "jammed": bool(jammed)}
+
+
+def _at_baseline(p: str, v: float, model: dict | None) -> bool:
+    """The model's own value: left out of the run's key, so a baseline run is one run however it is asked for."""
+    return math.isclose(v, current_value(p, model), rel_tol=1e-12, abs_tol=1e-15)
 
 
 def _quantity(ms, name: str) -> str:

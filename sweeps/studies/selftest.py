@@ -140,9 +140,10 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
     rel_sigma = dict(rel_sigma or REL_SIGMA)
     model = dict(model or {})
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
-    if data_seed < seed + replicates + design_points:
-        raise ValueError(f"data_seed {data_seed} overlaps the diagnosis' seeds {seed} .. "
-                         f"{seed + replicates + design_points - 1}")
+    used = dsg.diagnosis_seeds(seed, replicates, design_points)
+    n_cases = len(strengths) * 5 + controls
+    if used & set(range(data_seed, data_seed + n_cases)):
+        raise ValueError(f"data seeds {data_seed} .. {data_seed + n_cases - 1} overlap the diagnosis' seeds")
     ms = as_set(layout)
     st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points)
     cases = plan(st, ms, rel_sigma, strengths, controls, data_seed)

@@ -97,7 +97,7 @@ def cache():
 
 
 def run(d, cache):
-    return diagnose(d, {}, seed=0, cache=cache, experiments=FAKE, replicates=4, design_points=24)
+    return diagnose(d, {}, seed=0, cache=cache, experiments=FAKE, replicates=4, design_points=32)
 
 
 def test_features_are_invertible_and_carry_the_level():
@@ -161,7 +161,7 @@ def test_two_effects_are_not_forced_into_one(cache):
 def test_runs_are_shared_and_seeds_are_the_diagnosis_own(cache):
     r = run(synthetic({}, 931), cache)
     assert r["runs"] == 0  # every design run was made by an earlier set of the same layout
-    assert sorted(n["seed"] for n in r["design"]["nodes"]) == list(range(28))
+    assert sorted(n["seed"] for n in r["design"]["nodes"]) == list(range(4)) + list(range(1000, 1032))
 
 
 def test_ambiguity_names_a_separating_measurement():
@@ -196,8 +196,8 @@ def test_self_test_tabulates_hidden_cases_and_controls(cache):
         assert c["reached"] == pytest.approx(4.0, rel=0.05) and c["seed"] >= 500  # strength as asked
     assert r["matrix"]["glass_wall_friction @ 4σ"]["right"] == 1 and r["matrix"]["control"]["right"] == 1
     assert "| control |" in markdown(r)
-    with pytest.raises(ValueError, match="overlaps"):
-        self_test(layout(), {}, experiments=FAKE, data_seed=3)
+    with pytest.raises(ValueError, match="overlap"):
+        self_test(layout(), {}, experiments=FAKE, data_seed=1003)
 
 
 def test_cli_diagnose_needs_a_set_or_self_test():
