@@ -7,7 +7,8 @@ Model, per feature f and design node k (parameters u_k scaled to x ∈ [−1, 1]
 with b(x) = [1, x_j, x_j²] over the parameters that can act on the feature's experiment (an
 additive quadratic; a sphere on a steel bar sees μr and cohesion, not glass friction) and the cross
 terms x_i x_j added only when the design has at least twice as many working nodes as a full quadratic
-has coefficients. β by least squares; the prediction at x has mean b(x)ᵀβ and variance
+has coefficients, and the squares dropped (a plane) when fewer than 4 residual degrees of freedom would be
+left. β by least squares; the prediction at x has mean b(x)ᵀβ and variance
 σ_f² b(x)ᵀ(BᵀB)⁻¹b(x) (the emulator's own uncertainty, which shrinks with the number of nodes), and a
 NEW realisation at x scatters by σ_f² on top of that.
 
@@ -36,10 +37,12 @@ import math
 import numpy as np
 
 
-def basis(x: np.ndarray, cross: bool) -> np.ndarray:
-    """Rows b(x) for points x (n x d)."""
+def basis(x: np.ndarray, cross: bool, square: bool = True) -> np.ndarray:
+    """Rows b(x) for points x (n x d): 1, x_j, then x_j² (``square``) and x_i x_j (``cross``)."""
     x = np.atleast_2d(x)
-    cols = [np.ones(len(x))] + [x[:, j] for j in range(x.shape[1])] + [x[:, j] ** 2 for j in range(x.shape[1])]
+    cols = [np.ones(len(x))] + [x[:, j] for j in range(x.shape[1])]
+    if square:
+        cols += [x[:, j] ** 2 for j in range(x.shape[1])]
     if cross:
         cols += [x[:, i] * x[:, j] for i, j in itertools.combinations(range(x.shape[1]), 2)]
     return np.stack(cols, 1)
@@ -57,7 +60,8 @@ class FeatureSurface:
         d = x.shape[1]
         p_full = 1 + 2 * d + d * (d - 1) // 2
         self.cross = self.n >= 2 * p_full
-        B = basis(x[ok], self.cross)
+        self.square = self.n >= 2 * d + 1 + 4  # at least 4 residual degrees of freedom, else a plane
+        B = basis(x[ok], self.cross, self.square)
         self.p = B.shape[1]
         if self.n < self.p + 1:
             raise ValueError(f"{self.n} working design nodes for a {self.p}-term surface: too few")
@@ -78,12 +82,12 @@ class FeatureSurface:
 
     def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean and the emulator's variance (of the mean response, not of a new realisation) at points x."""
-        B = basis(np.atleast_2d(x)[:, self.active], self.cross)
+        B = basis(np.atleast_2d(x)[:, self.active], self.cross, self.square)
         return B @ self.beta, self.noise_var * np.einsum("ij,jk,ik->i", B, self.ginv, B)
 
     def summary(self) -> dict:
-        return {"nodes": self.n, "terms": self.p, "cross_terms": self.cross, "noise_sd": math.sqrt(self.noise_var),
-                "replicate_sd": math.sqrt(self.rep_var), "residual_sd": math.sqrt(self.resid_ms),
+        return {"nodes": self.n, "terms": self.p, "square_terms": self.square, "cross_terms": self.cross,
+                "noise_sd": math.sqrt(self.noise_var), "replicate_sd": math.sqrt(self.rep_var), "residual_sd": math.sqrt(self.resid_ms),
                 "run_sd": math.sqrt(self.run_var), "replicates": self.replicates}
 
 
