@@ -87,8 +87,9 @@ class FeatureSurface:
 
     def summary(self) -> dict:
         return {"nodes": self.n, "terms": self.p, "square_terms": self.square, "cross_terms": self.cross,
-                "noise_sd": math.sqrt(self.noise_var), "replicate_sd": math.sqrt(self.rep_var), "residual_sd": math.sqrt(self.resid_ms),
-                "run_sd": math.sqrt(self.run_var), "replicates": self.replicates}
+                "noise_sd": math.sqrt(self.noise_var), "replicate_sd": math.sqrt(self.rep_var),
+                "residual_sd": math.sqrt(self.resid_ms), "run_sd": math.sqrt(self.run_var),
+                "replicates": self.replicates}
 
 
 class Emulator:
