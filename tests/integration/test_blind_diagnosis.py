@@ -5,17 +5,21 @@ for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`):
 (mass flow, packing, wall and bulk velocities in two boxes) and one sphere on the steel bar at 2.7° and
 4.0°, with 2–3 % "measurement" noise on top of the data's own realisation scatter.
 
-The diagnosis uses fill seeds 0 .. R + N − 1 (replicates, design nodes); each data set is one simulation
-with the hidden value from a seed of 2001 onwards (controls too: independent realisations of the baseline,
+The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1013 (design nodes); each data set is one
+simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test) (controls too: independent realisations of the baseline,
 never the diagnosis' own runs). The design's runs are shared by all cases through a session-wide cache on
 disk (``.pytest_cache``, namespaced by a hash of the engine's and the experiments' sources, so a changed
 simulator never reuses old runs; ``TDEM_BLIND_CACHE`` points it elsewhere).
 
-* default run (small): candidates glass-wall friction, outlet width and rolling resistance; 3 replicates +
-  8 nodes; hidden glass friction and a wider outlet, and a control. 14 discharges.
-* ``slow`` (full): all five candidates and pairs; 4 replicates + 16 nodes; four hidden effects (glass
-  friction seen through the discharge, rolling resistance, size spread, outlet width), two controls and a
-  two-effect set. 27 discharges.
+The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 14 design nodes.
+
+* default run (small): hidden glass-wall friction (0.268 -> 0.10, seen through the discharge's wall/bulk
+  velocity ratios) and rolling resistance (0.001 -> 0.006), and a control: 21 discharges in all.
+* ``slow`` (full): the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ
+  and 6 σ on its most sensitive feature, two controls (seeds 10000 onwards), and a two-effect set (glass
+  friction and rolling resistance together). At 6 σ every effect must be named (its 95 % interval covering
+  the truth) or, for at most one, reported ambiguous with the truth among the tied; the 3 σ sets only enter
+  the error rates. 31 discharges.
 """
 
 import hashlib
@@ -26,12 +30,11 @@ import pytest
 
 from sweeps.studies import blindset
 from sweeps.studies.diagnose import coverage, diagnose
-from sweeps.studies.selftest import synthetic_set
+from sweeps.studies.sampling import diagnosis_seeds
+from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
-SMALL = {"candidates": ["glass_wall_friction", "outlet_width", "rolling_resistance"], "replicates": 3,
-         "design_points": 8}
-FULL = {"candidates": None, "replicates": 4, "design_points": 16}
+OPTS = {"candidates": None, "replicates": 4, "design_points": 14}
 
 
 def _source_hash() -> str:
@@ -58,14 +61,14 @@ def blind_cache(request):
 
 def case(hidden: dict, seed: int, cache) -> dict:
     """The data set of one case: a simulation with ``hidden`` on from fill seed ``seed`` + measurement noise."""
-    assert seed >= 2000  # never one of the diagnosis' seeds
+    assert seed not in diagnosis_seeds(0, OPTS["replicates"], OPTS["design_points"])
     return synthetic_set(blindset.layout(), blindset.MODEL, hidden, "small", seed, cache, blindset.REL_SIGMA,
                          name=f"blind_{seed}")
 
 
-def run(data: dict, cache, opts: dict) -> dict:
-    """THE diagnosis call, the same for every case of a version."""
-    return diagnose(data, blindset.MODEL, size="small", seed=0, cache=cache, **opts)
+def run(data: dict, cache) -> dict:
+    """THE diagnosis call, the same for every case."""
+    return diagnose(data, blindset.MODEL, size="small", seed=0, cache=cache, **OPTS)
 
 
 def summary(r):
@@ -73,77 +76,63 @@ def summary(r):
             {k: round(v["z_baseline"], 2) for k, v in r["features"].items()})
 
 
-def named_or_tied(r, truth):
-    c = r["cause"]
-    return c["name"] == truth or (c["status"] == "ambiguous" and truth in c["tied"])
-
-
 # ------------------------------------------------------------------------------------------ default: small
+SMALL_CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
+               "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
+               "control": ({}, 2005, None)}
+
+
 @pytest.fixture(scope="module")
 def small_results(blind_cache):
-    cases = {"glass": ({"particle_glass.friction": 0.10}, 2001),
-             "outlet": ({"apparatus.outlet_delta_mm": 1.5}, 2004),
-             "control": ({}, 2005)}
-    return {k: (h, run(case(h, s, blind_cache), blind_cache, SMALL)) for k, (h, s) in cases.items()}
+    return {k: (h, t, run(case(h, s, blind_cache), blind_cache)) for k, (h, s, t) in SMALL_CASES.items()}
 
 
-def test_small_control_needs_no_cause(small_results):
-    _, r = small_results["control"]
+def test_control_needs_no_cause(small_results):
+    r = small_results["control"][2]
     assert r["cause"]["status"] == "no cause needed", summary(r)
 
 
-@pytest.mark.parametrize("key,truth", [("glass", "glass_wall_friction"), ("outlet", "outlet_width")])
-def test_small_hidden_effect_named_with_its_interval(small_results, key, truth):
-    hidden, r = small_results[key]
+@pytest.mark.parametrize("key", ["glass", "rolling"])
+def test_hidden_effect_named_with_its_interval(small_results, key):
+    hidden, truth, r = small_results[key]
     assert r["cause"]["status"] == "cause found" and r["cause"]["name"] == truth, summary(r)
     assert coverage(r, hidden) is True, r["candidates"][0]["params"]
 
 
-def test_small_design_is_shared(small_results):
-    runs = [r["runs"] for _, r in small_results.values()]
+def test_design_is_shared(small_results):
+    runs = [r["runs"] for _, _, r in small_results.values()]
     assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
 
 
 # ------------------------------------------------------------------------------------------ slow: full
-FULL_CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
-              "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
-              "spread": ({"particles.size_spread": 0.2}, 2003, "size_spread"),
-              "outlet": ({"apparatus.outlet_delta_mm": 1.5}, 2004, "outlet_width")}
-
-
 @pytest.fixture(scope="module")
 def full_results(blind_cache):
-    out = {k: (h, t, run(case(h, s, blind_cache), blind_cache, FULL)) for k, (h, s, t) in FULL_CASES.items()}
-    for k, s in (("control1", 2005), ("control2", 2006)):
-        out[k] = ({}, None, run(case({}, s, blind_cache), blind_cache, FULL))
+    res = self_test(blindset.layout(), blindset.MODEL, size="small", strengths=(3.0, 6.0), controls=2,
+                    seed=0, data_seed=10_000, cache=blind_cache, **{k: v for k, v in OPTS.items()
+                                                                    if k != "candidates"})
     pair = {"particle_glass.friction": 0.10, "all.rolling_friction": 0.006}
-    out["pair"] = (pair, None, run(case(pair, 2007, blind_cache), blind_cache, FULL))
-    return out
+    return res, run(case(pair, 2007, blind_cache), blind_cache)
 
 
 @pytest.mark.slow
 def test_full_controls_need_no_cause(full_results):
-    for k in ("control1", "control2"):
-        r = full_results[k][2]
-        assert r["cause"]["name"] is None and r["cause"]["status"] != "ambiguous", (k, summary(r))
+    res, _ = full_results
+    assert res["matrix"]["control"]["right"] == 2, res["matrix"]
 
 
 @pytest.mark.slow
-def test_full_hidden_effects_named_or_at_most_one_ambiguous(full_results):
-    named, tied = [], []
-    for k in FULL_CASES:
-        hidden, truth, r = full_results[k]
-        assert named_or_tied(r, truth), (k, summary(r))
-        if r["cause"]["status"] == "cause found":
-            named.append(k)
-            assert coverage(r, hidden) is True, (k, r["candidates"][0]["params"])
-        else:
-            tied.append(k)
-    assert len(tied) <= 1, tied
+def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
+    res, _ = full_results
+    strong = [c for c in res["cases"] if c["truth"] and c["strength"] == 6.0]
+    assert len(strong) == 5
+    tied = [c for c in strong if c["outcome"] == "ambiguous_with_truth"]
+    assert all(c["outcome"] in ("right", "ambiguous_with_truth") for c in strong), markdown(res)
+    assert len(tied) <= 1, markdown(res)
+    assert all(c["covered"] for c in strong if c["outcome"] == "right"), markdown(res)
 
 
 @pytest.mark.slow
 def test_full_two_effects_not_forced_into_one(full_results):
-    r = full_results["pair"][2]
+    _, r = full_results
     c = r["cause"]
     assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(r)
