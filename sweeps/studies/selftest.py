@@ -141,7 +141,7 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
     model = dict(model or {})
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     used = dsg.diagnosis_seeds(seed, replicates, design_points)
-    n_cases = len(strengths) * 5 + controls
+    n_cases = len(strengths) * len(candidates or CANDIDATES) + controls
     if used & set(range(data_seed, data_seed + n_cases)):
         raise ValueError(f"data seeds {data_seed} .. {data_seed + n_cases - 1} overlap the diagnosis' seeds")
     ms = as_set(layout)
