@@ -27,8 +27,10 @@ import time
 import numpy as np
 
 from sweeps.studies import sampling as dsg
+from sweeps.studies.blindset import REL_SIGMA
 from sweeps.studies.calibrate import current_value
 from sweeps.studies.data import QUANTITIES
+from sweeps.studies.diagnose import CANDIDATES, coverage, diagnose, prepare
 from sweeps.studies.validate import EvalCache, as_set
 
 
@@ -133,8 +135,6 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
               data_seed: int = 10_000, cache=None, experiments=None, replicates: int = 4,
               design_points: int = 16, **options) -> dict:
     """Run the self-test (module docstring). Returns the cases, the confusion matrix and the coverage."""
-    from sweeps.studies.blindset import REL_SIGMA
-    from sweeps.studies.diagnose import coverage, diagnose, prepare
 
     t0 = time.perf_counter()
     rel_sigma = dict(rel_sigma or REL_SIGMA)

@@ -6,8 +6,8 @@ for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`):
 4.0°, with 2–3 % "measurement" noise on top of the data's own realisation scatter.
 
 The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1013 (design nodes); each data set is one
-simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test) (controls too: independent realisations of the baseline,
-never the diagnosis' own runs). The design's runs are shared by all cases through a session-wide cache on
+simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
+controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs are shared by all cases through a session-wide cache on
 disk (``.pytest_cache``, namespaced by a hash of the engine's and the experiments' sources, so a changed
 simulator never reuses old runs; ``TDEM_BLIND_CACHE`` points it elsewhere).
 
