@@ -7,9 +7,10 @@ for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`):
 
 The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1013 (design nodes); each data set is one
 simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
-controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs are shared by all cases through a session-wide cache on
-disk (``.pytest_cache``, namespaced by a hash of the engine's and the experiments' sources, so a changed
-simulator never reuses old runs; ``TDEM_BLIND_CACHE`` points it elsewhere).
+controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs
+are shared by all cases through a session-wide cache on disk (``.pytest_cache``, namespaced by a hash of the
+engine's and the experiments' sources, so a changed simulator never reuses old runs; ``TDEM_BLIND_CACHE``
+points it elsewhere).
 
 The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 14 design nodes.
 
