@@ -32,7 +32,7 @@ OBSERVABLES = (
        for k, a in (("27", 2.7), ("40", 4.0))])
 
 #: "measurement" uncertainty of each quantity, relative (the instrument's, on top of the realisation's)
-REL_SIGMA = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.03, "rolling_time": 0.015}
+REL_SIGMA = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.02, "rolling_time": 0.015}
 
 
 def layout(name: str = "mini_blind") -> dict:
