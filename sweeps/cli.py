@@ -292,14 +292,16 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
              cache: Annotated[str | None, typer.Option("--cache", help="Run cache folder shared by data sets")] = None,
              self_test: Annotated[bool, typer.Option(
                  "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
-             controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2):
+             controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
+             strength: Annotated[list[float] | None, typer.Option(
+                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
 
     if self_test:
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
-                      margin=margin, pairs=pairs, controls=controls)
+                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)))
         return
     if data is None:
         _fail("diagnose needs a measurement set (or --self-test)")
