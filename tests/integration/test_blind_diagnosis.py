@@ -3,7 +3,8 @@
 Every case goes through ONE call, :func:`run` (the same layout, observables, candidates, design and options
 for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`): the mini rig's discharge
 (mass flow, packing, wall and bulk velocities in two boxes) and one sphere on the steel bar at 2.7° and
-4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on top of the data's own realisation scatter.
+4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on top of the
+data's own realisation scatter.
 
 The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1009 (design nodes); each data set is one
 simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
