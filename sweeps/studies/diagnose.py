@@ -19,9 +19,10 @@ Procedure
 4. **Model choice** (:mod:`sweeps.studies.selection`): every single candidate and every pair of them is
    scored by K-fold prediction over the features (fit on all but one, predict it; the posterior-predictive
    log density, no added penalty); weights ∝ exp(−score/2). A cause is named only when it beats the
-   baseline and the runner-up by ``margin``; else "ambiguous between A and B" with the feature that would
-   separate them, or "no cause needed" (the baseline within ``margin`` and consistent with the data under
-   the same noise model), or "none explains the residuals".
+   baseline by ``margin_baseline`` and the runner-up by ``margin``; else "ambiguous between A and B" with
+   the feature that would separate them, or "no cause needed" (no candidate beats the baseline by
+   ``margin_baseline`` and the baseline is consistent with the data under the same noise model), or "none
+   explains the residuals".
 5. **Fit**: posterior median with 68 % / 95 % credible intervals over the physical range; a fit whose
    interval reaches a bound says so. Gain: the features' z before (baseline) and after (fit).
 
@@ -64,7 +65,7 @@ from scipy.stats import chi2 as chi2_dist
 from sweeps.studies import sampling as dsg
 from sweeps.studies.emulator import Emulator
 from sweeps.studies.features import dtransform, feature_map, measured
-from sweeps.studies.selection import MARGIN, Problem, decide, score_candidate, separating_feature
+from sweeps.studies.selection import MARGIN, MARGIN_BASELINE, Problem, decide, score_candidate, separating_feature
 from sweeps.studies.validate import EvalCache, as_set
 
 
@@ -198,13 +199,15 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
             if ft.setup in nd["clogged"]:
                 F[i, k] = np.nan
     failed = np.array([bool(nd["failed"]) or nd["jammed"] or bool(nd["clogged"]) for nd in nodes])
-    em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params))
+    em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params),
+                  [f.setup for f in fm.features])
     return Study(fm, cands, params, lo, hi, u0, des, nodes, em)
 
 
 def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0, candidates=None, cache=None,
              experiments=None, replicates: int = 4, design_points: int = 16, pairs: bool = True,
-             margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0) -> dict:
+             margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0,
+             margin_baseline: float = MARGIN_BASELINE) -> dict:
     """Name the effect (or two) that explains the residuals of ``model`` against ``mset`` (module doc).
 
     Parameters
@@ -231,7 +234,9 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     pairs : bool
         Also score every two candidates at once.
     margin : float
-        Δscore a cause must win by (over the baseline and over the runner-up).
+        Δscore a cause must win by over the runner-up candidate.
+    margin_baseline : float
+        Δscore the best candidate must win by over the baseline before any cause is named.
     data_realisations : float
         How many independent realisations (fills) the data average: the realisation scatter of the data is
         σ²_noise / n; 0 when the data's uncertainties already include it.
@@ -268,7 +273,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         r = score_candidate(pb, idx, lo, hi)
         r.update(name=name, members=members, idx=idx)
         scored.append(r)
-    choice = decide(scored, dict(base), margin)
+    choice = decide(scored, dict(base), margin, margin_baseline)
 
     names = fm.names
     mu0, sd0 = pb.predict_at(u0)
@@ -330,7 +335,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                              f"fit {c['chi2']:.1f} ≤ {c['chi2_p95']:.1f}" + (" — the fit lies among failed / jammed "
                                                                              "runs" if c["near_failed"] else ""))
     elif choice["status"] == "no cause needed":
-        cause["evidence"] = (f"no candidate beats the {lead} by {margin:g} (best "
+        cause["evidence"] = (f"no candidate beats the {lead} by {margin_baseline:g} (best "
                              f"{best['name'] if best else '-'} {best['score'] if best else math.nan:.1f}); χ² at the "
                              f"baseline {base['chi2']:.1f} ≤ {base['chi2_p95']:.1f}")
     else:
@@ -342,7 +347,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         zf = by[choice["name"]]["z_fit"]
         gain = {n: {"z_before": float(base["z_fit"][k]), "z_after": float(zf[k])} for k, n in enumerate(names)}
     return {"set": ms.name, "size": size, "seed": int(seed), "model": dict(model or {}), "replicates": replicates,
-            "design_points": design_points, "margin": margin, "data_realisations": data_realisations,
+            "design_points": design_points, "margin": margin, "margin_baseline": margin_baseline,
+            "data_realisations": data_realisations,
             "features": features, "observables": observables,
             "design": {"params": list(params),
                        "nodes": [{"u": {p: phys(p, x) for p, x in zip(params, des.u[i], strict=True)},

@@ -25,6 +25,10 @@ order of the effects, a GP's length scales and nugget are poorly determined, whi
 physical ranges (log flow, log velocity ratios, packing, 1/t²) are smooth and monotone or single-bowed; the
 quadratic's predictive variance is then exact under its assumptions and cheap. Lack of fit shows in (ii).
 
+Features of one run share its realisation: their noise covariance is the correlation of the surfaces'
+residuals over the nodes, within each run, shrunk towards the identity by K/n (:meth:`Emulator._noise_covariance`);
+features of different runs are independent.
+
 Failed nodes (a run raised) and jammed discharges (no flow: NaN features) are left out of the fit of the
 features they lack and kept in :attr:`Emulator.failed_u`, so a fit landing among them can be flagged.
 """
@@ -97,15 +101,41 @@ class Emulator:
 
     def __init__(self, params, lo, hi, u: np.ndarray, F: np.ndarray, replicate: np.ndarray,
                  err2: np.ndarray | None = None, failed: np.ndarray | None = None,
-                 active: np.ndarray | None = None):
+                 active: np.ndarray | None = None, groups: list[str] | None = None):
         self.params = tuple(params)
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         x = self.scale(u)
         self.surfaces = [FeatureSurface(x, F[:, i], replicate, None if err2 is None else err2[:, i],
                                         None if active is None else active[i])
                          for i in range(F.shape[1])]
+        self.noise_cov = self._noise_covariance(x, F, groups)
         self.failed_u = u[failed] if failed is not None and np.any(failed) else np.zeros((0, len(self.params)))
         self.working_u = u[~failed] if failed is not None else u
+
+    def _noise_covariance(self, x: np.ndarray, F: np.ndarray, groups: list[str] | None) -> np.ndarray:
+        """Realisation covariance of the features of one run: the correlation of the surfaces' residuals
+        over the nodes where all are known, within each run (``groups``: features of one experiment run
+        share its realisation; different runs are independent), shrunk towards the identity by K/n (a
+        correlation from a handful of nodes is noisy), scaled by each feature's noise variance."""
+        K = F.shape[1]
+        sd = np.sqrt([s.noise_var for s in self.surfaces])
+        corr = np.eye(K)
+        groups = groups or ["all"] * K
+        for g in dict.fromkeys(groups):
+            idx = [k for k in range(K) if groups[k] == g]
+            if len(idx) < 2:
+                continue
+            ok = np.all(np.isfinite(F[:, idx]), 1)
+            n = int(ok.sum())
+            if n < len(idx) + 2:
+                continue
+            R = np.stack([F[ok, k] - self.surfaces[k].predict(x[ok])[0] for k in idx], 1)
+            c = np.corrcoef(R, rowvar=False)
+            if not np.all(np.isfinite(c)):
+                continue
+            lam = min(1.0, max(0.2, len(idx) / n))
+            corr[np.ix_(idx, idx)] = (1 - lam) * c + lam * np.eye(len(idx))
+        return corr * np.outer(sd, sd)
 
     def scale(self, u: np.ndarray) -> np.ndarray:
         half = np.where(self.hi > self.lo, 0.5 * (self.hi - self.lo), 1.0)

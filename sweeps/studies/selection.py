@@ -3,13 +3,13 @@
 Likelihood. For parameters u of a candidate (the others at the baseline), the features of the data are
 Gaussian, f ~ N(μ(u), Σ(u)), with μ the emulator's mean and
 
-    Σ(u) = Σ_meas + c · diag(σ²_noise) + diag(var_emu(u))
+    Σ(u) = Σ_meas + c · Σ_noise + diag(var_emu(u))
 
-Σ_meas the data's measurement covariance (:mod:`.features`), σ²_noise the realisation scatter of one run
-(:mod:`.emulator`; c = 1 for a data set that is one realisation, 1/n for the mean of n, 0 when its
-uncertainties already include it) and var_emu the emulator's own uncertainty. A censored feature (a bound)
-contributes log Φ((bound − μ)/s) instead of a Gaussian term (it comes from a run of its own, so it is
-taken as independent of the others).
+Σ_meas the data's measurement covariance (:mod:`.features`), Σ_noise the realisation covariance of one run
+(:mod:`.emulator`, correlated within a run; c = 1 for a data set that is one realisation, 1/n for the mean
+of n, 0 when its uncertainties already include it) and var_emu the emulator's own uncertainty. A censored
+feature (a bound) contributes log Φ((bound − μ)/s) instead of a Gaussian term (it comes from a run of its
+own, so it is taken as independent of the others).
 
 Posterior. u uniform over the candidate's physical ranges (:data:`sweeps.studies.sampling.RANGES`), on a grid
 (121 points in one dimension, 41² in two). The fitted value is the posterior median with 68 % and 95 %
@@ -25,10 +25,11 @@ No penalty is added: a parameter the other features do not pin down spreads the 
 one over its range, which lowers that density by itself (Occam's factor). The baseline's score is the same
 with u fixed at the baseline. Weights w_i ∝ exp(−score_i / 2) over the baseline and all candidates.
 
-Decision (margin Δ, default 4: a weight ratio of e² ≈ 7.4):
+Decision (margin Δ = 4 between candidates, a weight ratio of e² ≈ 7.4; Δ₀ = 6 over the baseline, e³ ≈ 20,
+because the best of many candidates beats a correct baseline by chance more often than any one does):
 
 * a two-effect candidate counts only if it beats both of its single effects by Δ (else the simpler is kept);
-* **no cause needed** when no candidate beats the baseline by Δ and the baseline's χ² at its own
+* **no cause needed** when no candidate beats the baseline by Δ₀ and the baseline's χ² at its own
   prediction is below the 95 % quantile of χ²(K) (else **none explains the residuals**);
 * else the best candidate is the **cause found** when it beats every other counted candidate by Δ and its
   own fit leaves χ² below the 95 % quantile of χ²(K − n_params); it is **ambiguous between A and B** when
@@ -48,6 +49,10 @@ from scipy.special import log_ndtr, logsumexp
 from scipy.stats import chi2 as chi2_dist
 
 MARGIN = 4.0
+#: the margin over the baseline is larger: the best of 15 candidates beats a correct baseline by more than 4
+#: in about 1 of 8 control sets of the fake-experiment self-test (the look-elsewhere effect), by more than 6
+#: in about 1 of 24
+MARGIN_BASELINE = 6.0
 GRID_1D = 121
 GRID_2D = 41
 
@@ -80,9 +85,9 @@ class Problem:
     def moments(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean (G x K) and covariance (G x K x K) of the data's features at parameter points u (G x P)."""
         mu, ve = self.em.predict(u)
-        S = np.broadcast_to(self.cov_meas, (len(u), self.K, self.K)).copy()
+        S = np.broadcast_to(self.cov_meas + self.c * self.em.noise_cov, (len(u), self.K, self.K)).copy()
         d = np.arange(self.K)
-        S[:, d, d] += self.c * self.em.noise_var + ve
+        S[:, d, d] += ve
         return mu, S
 
     def loglik(self, mu, S, keep: np.ndarray) -> np.ndarray:
@@ -192,7 +197,8 @@ def separating_feature(pb: Problem, a: dict, b: dict, names: list[str]) -> tuple
     return names[k], float(d[k])
 
 
-def decide(results: list[dict], baseline: dict, margin: float = MARGIN) -> dict:
+def decide(results: list[dict], baseline: dict, margin: float = MARGIN,
+           margin_baseline: float = MARGIN_BASELINE) -> dict:
     """Apply the decision rules of the module docstring to scored candidates.
 
     ``results``: dicts with ``name``, ``members`` (names of the single effects it combines; one for a single),
@@ -212,7 +218,7 @@ def decide(results: list[dict], baseline: dict, margin: float = MARGIN) -> dict:
     weights = {"baseline": float(w[0]), **{r["name"]: float(x) for r, x in zip(results, w[1:], strict=True)}}
     counted.sort(key=lambda r: r["score"])
     out = {"weights": weights, "counted": [r["name"] for r in counted], "tied": []}
-    if not counted or counted[0]["score"] > baseline["score"] - margin:
+    if not counted or counted[0]["score"] > baseline["score"] - margin_baseline:
         if baseline["consistent"]:
             return dict(out, status="no cause needed", name=None)
         return dict(out, status="none explains the residuals", name=None)
