@@ -6,8 +6,8 @@ Procedure (a parametric bootstrap of the whole pipeline):
    candidate's sensitivity. A hidden value is set where the candidate moves its most sensitive feature by
    ``s`` standard deviations of ONE data set (σ² = measurement + realisation scatter), for each s of
    ``strengths`` (default 3 and 6), on the side of the baseline that reaches it sooner (:func:`hidden_value`).
-2. Each case is a new simulation with that value, from its own fill seed (``data_seed`` onwards, never one
-   of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma`` of each observable. The
+2. Each case is a new simulation with that value, from its own fill seed (:func:`case_seed`, from
+   ``data_seed`` on, never one of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma`` of each observable. The
    controls are simulations of the baseline from further unused seeds.
 3. Every set goes through one and the same :func:`sweeps.studies.diagnose.diagnose` call (same options, same cache).
 4. Outcome per set: ``right`` (the hidden effect named), ``wrong`` (another cause named), ``ambiguous``
@@ -30,7 +30,7 @@ from sweeps.studies import sampling as dsg
 from sweeps.studies.blindset import REL_SIGMA
 from sweeps.studies.calibrate import current_value
 from sweeps.studies.data import QUANTITIES
-from sweeps.studies.diagnose import CANDIDATES, coverage, diagnose, prepare
+from sweeps.studies.diagnose import coverage, diagnose, prepare
 from sweeps.studies.validate import EvalCache, as_set
 
 
@@ -115,16 +115,24 @@ def plan(st, ms, rel_sigma: dict, strengths=(3.0, 6.0), controls: int = 2, data_
     base_vals = {o.name: float(np.mean([v[o.name] for v in reps])) for o in ms.observables}
     sigma = _sigma_one_set(st, base_vals, rel_sigma, {o.name: o.quantity for o in ms.observables})
     cases = []
-    for c in st.cands:
+    for k, c in enumerate(st.cands):
         p = c.params[0]
         for s in strengths:
             v, feat, reached = hidden_value(st, p, s, sigma)
             cases.append({"truth": c.name, "param": p, "value": v, "strength": s, "reached": reached,
-                          "feature": feat, "seed": data_seed + len(cases)})
-    for _ in range(controls):
+                          "feature": feat, "seed": case_seed(data_seed, k, s)})
+    for i in range(controls):
         cases.append({"truth": None, "param": None, "value": None, "strength": 0.0, "reached": 0.0,
-                      "feature": None, "seed": data_seed + len(cases)})
+                      "feature": None, "seed": case_seed(data_seed, None, i)})
     return cases
+
+
+def case_seed(data_seed: int, candidate: int | None, strength_or_index: float) -> int:
+    """The fill seed of a case: data_seed + 10 k + round(strength) for candidate k, data_seed + 1000 + i for
+    control i (a case keeps its seed, and its run, whichever other strengths a self-test asks for)."""
+    if candidate is None:
+        return data_seed + 1000 + int(strength_or_index)
+    return data_seed + 10 * candidate + int(round(strength_or_index))
 
 
 COLUMNS = ("right", "wrong", "ambiguous_with_truth", "ambiguous_without", "none")
@@ -141,9 +149,8 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
     model = dict(model or {})
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     used = dsg.diagnosis_seeds(seed, replicates, design_points)
-    n_cases = len(strengths) * len(candidates or CANDIDATES) + controls
-    if used & set(range(data_seed, data_seed + n_cases)):
-        raise ValueError(f"data seeds {data_seed} .. {data_seed + n_cases - 1} overlap the diagnosis' seeds")
+    if used & set(range(data_seed, data_seed + 1000 + controls)):
+        raise ValueError(f"data seeds {data_seed} .. {data_seed + 999 + controls} overlap the diagnosis' seeds")
     ms = as_set(layout)
     st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points)
     cases = plan(st, ms, rel_sigma, strengths, controls, data_seed)

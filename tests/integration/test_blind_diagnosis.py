@@ -81,7 +81,7 @@ def summary(r):
 # ------------------------------------------------------------------------------------------ default: small
 SMALL_CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
                "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
-               "control": ({}, 2005, None)}
+               "control": ({}, 11000, None)}
 
 
 @pytest.fixture(scope="module")

@@ -189,15 +189,15 @@ def test_self_test_tabulates_hidden_cases_and_controls(cache):
     from sweeps.studies.selftest import markdown, self_test
 
     r = self_test(layout(), {}, size="full", candidates=["glass_wall_friction", "outlet_width"], strengths=(4.0,),
-                  controls=1, cache=cache, experiments=FAKE, replicates=4, design_points=24, data_seed=500)
+                  controls=1, cache=cache, experiments=FAKE, replicates=4, design_points=24, data_seed=5000)
     assert set(r["matrix"]) == {"glass_wall_friction @ 4σ", "outlet_width @ 4σ", "control"}
     assert all(sum(row.values()) == 1 for row in r["matrix"].values())
     for c in r["cases"][:2]:
-        assert c["reached"] == pytest.approx(4.0, rel=0.05) and c["seed"] >= 500  # strength as asked
+        assert c["reached"] == pytest.approx(4.0, rel=0.05) and c["seed"] >= 5000  # strength as asked
     assert r["matrix"]["glass_wall_friction @ 4σ"]["right"] == 1 and r["matrix"]["control"]["right"] == 1
     assert "| control |" in markdown(r)
     with pytest.raises(ValueError, match="overlap"):
-        self_test(layout(), {}, experiments=FAKE, data_seed=1003)
+        self_test(layout(), {}, experiments=FAKE, data_seed=500)
 
 
 def test_cli_diagnose_needs_a_set_or_self_test():
