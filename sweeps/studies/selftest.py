@@ -7,9 +7,10 @@ Procedure (a parametric bootstrap of the whole pipeline):
    ``s`` standard deviations of ONE data set (σ² = measurement + realisation scatter), for each s of
    ``strengths`` (default 3 and 6), on the side of the baseline that reaches it sooner (:func:`hidden_value`).
 2. Each case is a new simulation with that value, from its own fill seed (:func:`case_seed`, from
-   ``data_seed`` on, never one of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma`` of each observable. The
-   controls are simulations of the baseline from further unused seeds.
-3. Every set goes through one and the same :func:`sweeps.studies.diagnose.diagnose` call (same options, same cache).
+   ``data_seed`` on, never one of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma``
+   of each observable. The controls are simulations of the baseline from further unused seeds.
+3. Every set goes through one and the same :func:`sweeps.studies.diagnose.diagnose` call (same options,
+   same cache).
 4. Outcome per set: ``right`` (the hidden effect named), ``wrong`` (another cause named), ``ambiguous``
    (with / without the truth among the tied), ``none`` (no cause named: "no cause needed" or "none
    explains"); for a control, "no cause needed" is right. Coverage: how often the named right cause's 95 %
