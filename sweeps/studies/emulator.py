@@ -14,7 +14,7 @@ NEW realisation at x scatters by σ_f² on top of that.
 
 Noise term σ_f²: the larger of (i) the replicates' sample variance at the baseline (pure realisation
 scatter, R − 1 degrees of freedom) and (ii) the fit's residual mean square (realisation scatter plus lack of
-fit, N − p degrees of freedom); both already contain each run's within-run noise. (iii) The mean squared
+fit, N − p degrees of freedom); both already contain each run's within-run noise. (iii) The median squared
 within-run error the runs report (batch means of a short window: a noisy estimate) joins the maximum only
 when the fit has fewer than 3 residual degrees of freedom.
 For a deterministic feature (one sphere on a bar) all three are ~0; a floor of 1e-6 of the feature's
@@ -75,7 +75,8 @@ class FeatureSurface:
         reps = y[ok & replicate]
         self.rep_var = float(np.var(reps, ddof=1)) if len(reps) > 1 else 0.0
         e2 = err2[ok] if err2 is not None else np.zeros(1)
-        self.run_var = float(np.nanmean(e2)) if np.any(np.isfinite(e2)) else 0.0
+        # the median: a nearly stopped run's batch error, relative to its tiny velocities, is huge
+        self.run_var = float(np.nanmedian(e2)) if np.any(np.isfinite(e2)) else 0.0
         floor = (1e-6 * (np.ptp(y[ok]) + abs(float(np.mean(y[ok]))) + 1e-30)) ** 2
         # the replicates and the residuals see the whole realisation scatter, within-run noise included; the
         # runs' batch-mean errors (from a handful of batches) only stand in when those have too few dof
