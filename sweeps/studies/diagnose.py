@@ -28,7 +28,7 @@ Procedure
 
 JSON schema of :func:`diagnose` (parameter values in their own units)::
 
-    {"set", "size", "seed", "model", "replicates", "design_points", "margin", "data_realisations",
+    {"set", "size", "seed", "model", "replicates", "design_points", "margin", "margin_baseline", "data_realisations",
      "features": {name: {"kind", "measured", "sigma_meas", "noise_sd", "predicted_baseline",
                          "sigma_baseline", "z_baseline", "censored"}},
      "observables": {name: {"measured", "uncertainty", "replicate_mean", "replicate_sd", "z", "unit"}},
