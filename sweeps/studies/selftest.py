@@ -77,6 +77,8 @@ def synthetic_set(ms_layout: dict, model: dict, values: dict, size: str, seed: i
     ps = tuple(values)
     node = dsg.evaluate_node(ms, model, ps, np.array([dsg.to_u(p, v) for p, v in values.items()]), size, seed,
                              cache, experiments)
+    if node["failed"]:
+        raise RuntimeError(f"{name}: the runs for {node['failed']} failed; a data set is not made of failed runs")
     rng = np.random.default_rng(seed)
     d = copy.deepcopy(ms_layout)
     d["set"] = dict(d["set"], name=name)

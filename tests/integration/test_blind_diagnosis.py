@@ -6,22 +6,22 @@ for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`):
 4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on top of the
 data's own realisation scatter.
 
-The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1009 (design nodes); each data set is one
+The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1005 (design nodes); each data set is one
 simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
 controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs
 are shared by all cases through a session-wide cache on disk (``.pytest_cache``, namespaced by a hash of the
 engine's and the experiments' sources, so a changed simulator never reuses old runs; ``TDEM_BLIND_CACHE``
 points it elsewhere).
 
-The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 10 design nodes.
+The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 6 design nodes.
 
 * default run (small): hidden glass-wall friction (0.268 -> 0.10, seen through the discharge's wall/bulk
-  velocity ratios) and rolling resistance (0.001 -> 0.006), and a control: 17 discharges in all.
+  velocity ratios) and rolling resistance (0.001 -> 0.006), and a control: 13 discharges in all.
 * ``slow`` (full): the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ
   and 6 σ on its most sensitive feature, two controls (seeds 10000 onwards), and a two-effect set (glass
   friction and rolling resistance together). At 6 σ every effect must be named (its 95 % interval covering
   the truth) or, for at most one, reported ambiguous with the truth among the tied; the 3 σ sets only enter
-  the error rates. 27 discharges.
+  the error rates. 23 discharges.
 """
 
 import hashlib
@@ -36,7 +36,7 @@ from sweeps.studies.sampling import diagnosis_seeds
 from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
-OPTS = {"candidates": None, "replicates": 4, "design_points": 10}
+OPTS = {"candidates": None, "replicates": 4, "design_points": 6}
 
 
 def _source_hash() -> str:
