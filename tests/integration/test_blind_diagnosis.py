@@ -125,7 +125,8 @@ def test_full_controls_need_no_cause(full_results):
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="measured at 4 replicates + 6 nodes: only rolling resistance named at 6 σ; "
                    "glass 0.6 and cohesion 3.06e4 'no cause needed', size spread 0.3 and outlet -3 mm 'none "
-                   "explains' (their 6 σ lies at a range bound, where a plane over 10 nodes misses the response)")
+                   "explains' (their 6 σ lies at a range bound, where a plane over 10 nodes misses the "
+                   "response)")
 def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
     res, _ = full_results
     strong = [c for c in res["cases"] if c["truth"] and c["strength"] == 6.0]
