@@ -18,7 +18,6 @@ Nothing is installed by this module; :func:`liggghts_executable` says whether LI
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import subprocess
 from dataclasses import dataclass, field

@@ -215,6 +215,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="run only mutants whose key contains this")
     ap.add_argument("--keys", type=Path, help="run exactly the mutants listed (by key) in this JSON result file")
     ap.add_argument("--list", action="store_true", help="print the sample and stop")
+    ap.add_argument("--skip-baseline", action="store_true",
+                    help="do not first check that the unmutated tests pass (only when just run)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant before it counts as killed")
     a = ap.parse_args(argv)
     everything = enumerate_mutants()
@@ -232,10 +234,11 @@ def main(argv=None) -> int:
     work = scratch_copy()
     results = []
     try:
-        status, secs, _ = run_tests(work, sorted({t for v in TESTS.values() for t in v}), a.timeout)
-        print(f"unmutated: {status} in {secs:.0f} s", flush=True)
-        if status != "survived":
-            raise SystemExit("the physics tests fail without any mutant: fix that first")
+        if not a.skip_baseline:
+            status, secs, _ = run_tests(work, sorted({t for v in TESTS.values() for t in v}), 4 * a.timeout)
+            print(f"unmutated: {status} in {secs:.0f} s", flush=True)
+            if status != "survived":
+                raise SystemExit("the physics tests fail without any mutant: fix that first")
         for k, m in enumerate(chosen):
             path = work / m.file
             original = path.read_text()

@@ -51,7 +51,8 @@ def hertz_contact_time(m: float, r: float, e_star: float, v: float) -> float:
 
 
 def oblique_impact(theta_deg, *, radius: float, density: float, e_star: float, g_star: float,
-                   restitution: float, mu: float, speed: float, formulation: str = "tdem", substeps: int = 20000, step: float | None = None, gap: float = 0.0,
+                   restitution: float, mu: float, speed: float, formulation: str = "tdem",
+                   substeps: int = 20000, step: float | None = None, gap: float = 0.0,
                    tangential_damping: float = 1.0) -> dict[str, np.ndarray]:
     """Rebound of spheres hitting the plane at ``speed`` and angles ``theta_deg`` from the normal.
 

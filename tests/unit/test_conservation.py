@@ -1,4 +1,8 @@
-"""Collisions conserve momentum; elastic frictionless ones conserve kinetic energy."""
+"""Collisions conserve momentum; elastic frictionless ones conserve kinetic energy.
+
+Kinetic energy here is translational plus rotational, ½ m v² + ½ (2/5 m r²) ω², computed from the
+state (not by the engine's own ``kinetic_energy``, which is checked against it).
+"""
 
 import numpy as np
 import pytest
@@ -18,6 +22,15 @@ def momenta(sim):
     return p, ang
 
 
+def kinetic_energy(sim):
+    """(translational, rotational) kinetic energy of the active particles [J]."""
+    s = sim.state()
+    a = s["active"]
+    m, r = s["mass"][a], s["radius"][a]
+    return (0.5 * float(np.sum(m * np.sum(s["velocity"][a] ** 2, 1))),
+            0.5 * float(np.sum(0.4 * m * r**2 * np.sum(s["angular_velocity"][a] ** 2, 1))))
+
+
 @pytest.mark.parametrize("rolling", ["epsd", "constant_torque"])
 def test_oblique_polydisperse_collision_conserves_momentum(rolling):
     # unequal spheres, off-centre impact with friction, damping and rolling resistance
@@ -26,13 +39,16 @@ def test_oblique_polydisperse_collision_conserves_momentum(rolling):
     sim.add_particles([[0, 0, 0], [0.0152, 0.006, 0.002]], [0.01, 0.006], "glass",
                       velocity=[[3, 0.5, 0], [-4, 0, 0.3]], angular_velocity=[[0, 0, 200], [50, -30, 0]])
     p0, l0 = momenta(sim)
+    k0 = sum(kinetic_energy(sim))
+    assert kinetic_energy(sim)[1] > 0.05 * k0  # the spins carry a share worth counting
     sim.run(steps=6000)
     p1, l1 = momenta(sim)
     scale_p = np.abs(sim.state()["mass"][:2]).sum() * 5.0
     assert np.allclose(p1, p0, atol=1e-10 * scale_p)
     assert np.allclose(l1, l0, atol=1e-9 * scale_p * 0.02)
-    assert sim.kinetic_energy() < 0.99 * 0.5 * (  # the collision did happen and dissipated
-        sim.state()["mass"][0] * 9.25 + sim.state()["mass"][1] * 16.09)
+    k1 = sum(kinetic_energy(sim))
+    assert k1 < 0.99 * k0  # the collision did happen and dissipated, rotation counted
+    assert sim.kinetic_energy() == pytest.approx(k1, rel=1e-12)
 
 
 def test_elastic_frictionless_collision_conserves_energy():
@@ -40,8 +56,10 @@ def test_elastic_frictionless_collision_conserves_energy():
                      dt=2e-8, capacity=2, precision="f64")
     sim.add_particles([[0, 0, 0], [0.0162, 0.004, 0.0]], [0.01, 0.006], "glass",
                       velocity=[[3, 0, 0], [-4, 0, 0]])
-    k0 = sim.kinetic_energy()
+    k0 = sum(kinetic_energy(sim))
     sim.run(steps=15000)  # contact at ≈ 0.1 ms, lasting ≈ 0.05 ms; 0.3 ms in all
     v = sim.state()["velocity"][:2]
     assert not np.allclose(v[0], [3, 0, 0])  # they collided
-    assert sim.kinetic_energy() == pytest.approx(k0, rel=1e-6)
+    trans, rot = kinetic_energy(sim)
+    assert rot == 0.0  # frictionless: no torque
+    assert trans + rot == pytest.approx(k0, rel=1e-6)

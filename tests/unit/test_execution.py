@@ -7,6 +7,7 @@ order, so a seeded pour with rebuilds, wall contacts and discharge must give ide
 """
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -52,14 +53,35 @@ def serial_run():
     return sim.state(), sim.discharged(), sim.grid.builds
 
 
+#: tries of a "threads" run whose probe finds the workers not running at once (a loaded machine)
+THREADS_TRIES = 5
+
+
+def pour_retrying(mode: str):
+    """pour(mode); for "threads", retried while the probe finds the workers not running at once. If
+    it never does: a failure under CI=true (the bit-identity of "threads" must be checked in CI,
+    not skipped unseen), a skip elsewhere."""
+    for k in range(THREADS_TRIES if mode == "threads" else 1):
+        try:
+            return pour(mode)
+        except ConfigError as e:
+            if mode != "threads":
+                raise
+            last = e
+            time.sleep(0.5 * (k + 1))  # each try is a fresh runtime and a fresh probe
+    msg = f"execution='threads' refused {THREADS_TRIES} times: {last}"
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(msg + " (CI=true: not skipped)")
+    pytest.skip(msg)
+
+
 @pytest.mark.parametrize("mode", ["parallel", pytest.param("threads", marks=pytest.mark.skipif(
     not TWO_CORES, reason="threads needs two CPU workers"))])
 def test_modes_agree_bit_for_bit(mode, serial_run):
+    if mode == "threads" and os.environ.get("CI", "").lower() == "true":
+        assert TWO_CORES, "CI=true: the threads bit-identity test needs two cores"
     s_ref, out_ref, builds = serial_run
-    try:
-        sim = pour(mode)
-    except ConfigError as e:  # the probe found the workers not running at once (a loaded machine)
-        pytest.skip(str(e))
+    sim = pour_retrying(mode)
     assert sim.execution == mode
     s = sim.state()
     assert builds > 10 and sim.grid.builds == builds  # rebuilds happened, at the same steps
@@ -162,9 +184,21 @@ def test_checkpoint_with_more_pairs_than_a_fresh_pool_loads(tmp_path, monkeypatc
     reset()
 
 
-def test_auto_picks_serial_then_threads_then_parallel():
+@pytest.mark.parametrize("together", [True, False])
+def test_auto_picks_serial_then_threads_then_parallel(together, monkeypatch):
+    # the probe's answer is forced both ways (and the core count fixed), so the expectation does not
+    # come from the code under test
     from taichi_dem import runtime
     from taichi_dem.simulation import SERIAL_CAPACITY
+
+    asked = []
+
+    def probe(n, *args, **kw):
+        asked.append(n)
+        return together
+
+    monkeypatch.setattr(runtime, "workers_run_together", probe)
+    monkeypatch.setattr(runtime, "usable_cores", lambda: 2)
 
     def make(capacity, threads, **kw):
         reset()
@@ -172,11 +206,10 @@ def test_auto_picks_serial_then_threads_then_parallel():
 
     assert make(SERIAL_CAPACITY, 2).execution == "serial"
     assert make(SERIAL_CAPACITY + 1, 1).execution == "serial"
-    if TWO_CORES and runtime.usable_cores() >= 2:
-        sim = make(SERIAL_CAPACITY + 1, 2)
-        # the probe decides: workers that do not run at once (a loaded machine) fall back to parallel
-        assert sim.execution == ("threads" if runtime.workers_run_together(2) else "parallel")
-        assert make(SERIAL_CAPACITY + 1, 2, accumulate="atomic").execution == "parallel"
+    assert not asked  # serial needs no probe
+    assert make(SERIAL_CAPACITY + 1, 2).execution == ("threads" if together else "parallel")
+    assert asked == [2]
+    assert make(SERIAL_CAPACITY + 1, 2, accumulate="atomic").execution == "parallel"
     # more threads than usable cores: spinning workers would share one, so no "threads"
-    assert make(SERIAL_CAPACITY + 1, runtime.usable_cores() + 1).execution == "parallel"
+    assert make(SERIAL_CAPACITY + 1, 3).execution == "parallel"
     reset()

@@ -3,7 +3,11 @@
 Hertz (see Johnson, Contact Mechanics, §11.4) for a collision at relative normal speed v:
     δ_max = (15 m* v² / (16 E* √R*))^{2/5},  F_max = 4/3 E* √R* δ_max^{3/2},
     t_c = 2.87 (m*² / (R* E*² v))^{1/5}.
-Tolerance 2 % (the issue's acceptance level); the step is t_c / 1000.
+Tests 1 and 2 at a step of t_c/1000: measured errors of δ_max and F_max ≤ 1.1e-6 (tolerance 1e-5);
+t_c is counted in whole steps, so it is off by up to one step, 1e-3 (tolerance 2e-3, two steps); the
+elastic rebound speed 1e-8 (tolerance 1e-6). Test 3 at t_c/2000: the damping force uses the
+half-step velocity, a first-order error, largest at the strongest damping (e = 0.1: 1.25e-3, 4× that
+at t_c/500); tolerance 2.5e-3.
 """
 
 import math
@@ -45,9 +49,9 @@ def test_chung_ooi_1_sphere_sphere(mat):
         2 * r - np.linalg.norm(s.particles.pos[1].to_numpy() - s.particles.pos[0].to_numpy()),
         np.linalg.norm(s.particles.force[0].to_numpy())))
     overlap, force = data[:, 0], data[:, 1]
-    assert overlap.max() == pytest.approx(d_max, rel=0.02)
-    assert force.max() == pytest.approx(f_max, rel=0.02)
-    assert np.count_nonzero(overlap > 0) * sim.dt == pytest.approx(t_c, rel=0.02)
+    assert overlap.max() == pytest.approx(d_max, rel=1e-5)
+    assert force.max() == pytest.approx(f_max, rel=1e-5)
+    assert np.count_nonzero(overlap > 0) * sim.dt == pytest.approx(t_c, rel=2e-3)
 
 
 @pytest.mark.parametrize(
@@ -68,10 +72,10 @@ def test_chung_ooi_2_sphere_rigid_plane(mat):
     data = record(sim, 1300, lambda s: (r - s.particles.pos[0].to_numpy()[2],
                                         np.linalg.norm(s.particles.force[0].to_numpy())))
     overlap, force = data[:, 0], data[:, 1]
-    assert overlap.max() == pytest.approx(d_max, rel=0.02)
-    assert force.max() == pytest.approx(f_max, rel=0.02)
-    assert np.count_nonzero(overlap > 0) * sim.dt == pytest.approx(t_c, rel=0.02)
-    assert sim.particles.vel[0].to_numpy()[2] == pytest.approx(v, rel=1e-3)  # e = 1: elastic
+    assert overlap.max() == pytest.approx(d_max, rel=1e-5)
+    assert force.max() == pytest.approx(f_max, rel=1e-5)
+    assert np.count_nonzero(overlap > 0) * sim.dt == pytest.approx(t_c, rel=2e-3)
+    assert sim.particles.vel[0].to_numpy()[2] == pytest.approx(v, rel=1e-6)  # e = 1: elastic
 
 
 @pytest.mark.parametrize(
@@ -87,11 +91,11 @@ def test_chung_ooi_3_restitution_recovered(mat):
     sim = Simulation([mat, wall], [Interaction(mat.name, mat.name, 0.5, 0.0),
                                    Interaction(mat.name, "rigid", 0.5, 0.0)],
                      walls=[Plane((0, 0, 0), (0, 0, 1), "rigid")], gravity=(0, 0, 0),
-                     dt=t_c / 500, capacity=1, precision="f64")
+                     dt=t_c / 2000, capacity=1, precision="f64")
     for e in (0.1, 0.3, 0.5, 0.7, 0.9):
         sim.set_interaction(Interaction(mat.name, "rigid", e, 0.0))
         idx = sim.add_particles([[0, 0, r + 1e-6]], r, mat.name, velocity=[[0, 0, -v]])
-        sim.run(steps=1500)  # contact lasts < 500 steps; the sphere is then in free flight
+        sim.run(steps=6000)  # contact lasts < 2000 steps; the sphere is then in free flight
         v_out = sim.particles.vel[int(idx[0])].to_numpy()[2]
-        assert v_out / v == pytest.approx(e, rel=0.02), f"e = {e}"
+        assert v_out / v == pytest.approx(e, rel=2.5e-3), f"e = {e}"
         sim.remove_particles(idx)
