@@ -52,8 +52,8 @@ CONTACT = ("taichi_dem/contact/",)
 
 #: the physics unit tests, fastest first within each group (``-x`` stops at the first failure)
 TESTS = {
-    "contact": ["tests/unit/test_normal_impact.py", "tests/unit/test_oblique_impact.py",
-                "tests/unit/test_epsd_spring.py", "tests/unit/test_rolling.py",
+    "contact": ["tests/unit/test_epsd_spring.py", "tests/unit/test_oblique_impact.py",
+                "tests/unit/test_normal_impact.py", "tests/unit/test_rolling.py",
                 "tests/unit/test_conservation.py", "tests/unit/test_walls.py"],
     "walls": ["tests/unit/test_walls.py", "tests/unit/test_normal_impact.py", "tests/unit/test_rolling.py"],
     "integrator": ["tests/unit/test_normal_impact.py", "tests/unit/test_oblique_impact.py",
@@ -215,6 +215,7 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="run only mutants whose key contains this")
     ap.add_argument("--keys", type=Path, help="run exactly the mutants listed (by key) in this JSON result file")
     ap.add_argument("--list", action="store_true", help="print the sample and stop")
+    ap.add_argument("--resume", action="store_true", help="keep the results already in --out, run the rest")
     ap.add_argument("--skip-baseline", action="store_true",
                     help="do not first check that the unmutated tests pass (only when just run)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant before it counts as killed")
@@ -231,8 +232,10 @@ def main(argv=None) -> int:
         for m in chosen:
             print(f"  {m.key}  [{m.what}, {m.function}]")
         return 0
+    results = json.loads(a.out.read_text())["results"] if a.resume and a.out.exists() else []
+    done = {r["key"] for r in results}
+    chosen = [m for m in chosen if m.key not in done]
     work = scratch_copy()
-    results = []
     try:
         if not a.skip_baseline:
             status, secs, _ = run_tests(work, sorted({t for v in TESTS.values() for t in v}), 4 * a.timeout)

@@ -10,6 +10,12 @@ from taichi_dem.exchanger import ExchangerRun, run_exchanger
 
 #: Stated margin: the steady mass flow may change by at most this fraction (plus 3 combined
 #: standard errors of the two short runs) when the stiffness is quadrupled.
+#: What these two checks can resolve: one 0.5 s realisation per case on the mini preset, so the
+#: noise term is the within-run standard error of each flow, not a spread of replicates, and the
+#: bound is 10 % + 3 σ of the pair. They catch a jam, a blow-up or a change of the flow by tens of per
+#: cent; they do not show that stiffness or precision leave the flow unchanged at the few-per-cent
+#: level a user would notice. That needs replicate runs (independent fills, their means and spread)
+#: per case, which costs more than the suite's time allows; it belongs in a validation sweep.
 STIFFNESS_MARGIN = 0.10
 #: the same margin for f32 (default) against f64
 PRECISION_MARGIN = 0.10

@@ -6,6 +6,11 @@ on a plane inclined at θ accelerates at a = g (sin θ − μr cos θ) / (1 + I/
 EPSD (type C) model holds the sphere at rest while tan θ ≤ μr.
 The slope is modelled by tilting gravity; stiffness is reduced (E = 1e8 Pa) for speed,
 which does not enter these rigid-body results.
+
+Measured errors of the fitted accelerations (f64): 1.2e-4 on the incline, 9e-5 on the flat (both
+models), 5.1e-4 once the EPSD sphere rolls (the fit starts while its spring still unloads);
+tolerances 5e-4, 5e-4 and 2e-3 (about 4×). The held sphere moves 2.4e-4 R (the elastic rolling and
+tangential springs, checked exactly in test_epsd_spring.py) at a speed of 1e-14 m/s.
 """
 
 import math
@@ -48,7 +53,7 @@ def test_incline_without_rolling_resistance():
     theta = 20.0
     sim, z0 = make("none", 0.0, theta)
     a, _ = fit_acceleration(sim, z0, 4000)
-    assert a == pytest.approx(G * math.sin(math.radians(theta)) / 1.4, rel=0.01)
+    assert a == pytest.approx(G * math.sin(math.radians(theta)) / 1.4, rel=5e-4)
 
 
 @pytest.mark.parametrize("model", ["constant_torque", "epsd"])
@@ -56,7 +61,7 @@ def test_flat_rolling_decelerates_uniformly(model):
     mu_r = 0.05
     sim, z0 = make(model, mu_r, 0.0)
     a, x = fit_acceleration(sim, z0, 4000, v0=0.3)
-    assert a == pytest.approx(-5 / 7 * mu_r * G, rel=0.03)
+    assert a == pytest.approx(-5 / 7 * mu_r * G, rel=5e-4)
 
 
 def test_epsd_holds_sphere_while_tan_theta_below_mu_r():
@@ -64,7 +69,7 @@ def test_epsd_holds_sphere_while_tan_theta_below_mu_r():
     sim, z0 = make("epsd", mu_r, math.degrees(math.atan(0.2)))
     _, x = fit_acceleration(sim, z0, 4000)
     assert abs(x[-1] - x[0]) < 1e-3 * R  # static: only the elastic rolling spring deflects
-    assert abs(sim.particles.vel[0].to_numpy()[0]) < 1e-5
+    assert abs(sim.particles.vel[0].to_numpy()[0]) < 1e-9
 
 
 def test_epsd_rolls_once_tan_theta_exceeds_mu_r():
@@ -73,4 +78,4 @@ def test_epsd_rolls_once_tan_theta_exceeds_mu_r():
     sim, z0 = make("epsd", mu_r, theta)
     a, _ = fit_acceleration(sim, z0, 4000)
     t = math.radians(theta)
-    assert a == pytest.approx(5 / 7 * G * (math.sin(t) - mu_r * math.cos(t)), rel=0.03)
+    assert a == pytest.approx(5 / 7 * G * (math.sin(t) - mu_r * math.cos(t)), rel=2e-3)

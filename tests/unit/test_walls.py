@@ -1,7 +1,9 @@
 """Analytic walls: resting heights against Hertz statics, bounded planes, slot gate and discharge.
 
 A sphere at rest under gravity on a wall sits at overlap δ = (m g / (4/3 E* √R))^{2/3}
-(walls use R* = R, the flat-wall approximation of LIGGGHTS' primitive walls). Tolerance: 1 % of δ.
+(walls use R* = R, the flat-wall approximation of LIGGGHTS' primitive walls). Measured after 0.3 s
+(f64): 2.5e-12 of δ on a plane, 1.1e-11 on a cylinder, 1e-11 inside a container; tolerance 1e-6
+of δ (the rest state's residual oscillation is far below it; a 1e-6 change of E* moves δ by 7e-7).
 """
 
 import math
@@ -34,7 +36,7 @@ def test_rests_on_plane_at_hertz_overlap():
     sim.add_particles([[0, 0, R * 1.01]], R, "bead")
     sim.run(duration=0.3)
     z = sim.state()["position"][0, 2]
-    assert R - z == pytest.approx(static_overlap(STEEL), rel=0.01)
+    assert R - z == pytest.approx(static_overlap(STEEL), rel=1e-6)
 
 
 def test_rests_on_tilted_cylinder_with_its_own_material():
@@ -44,7 +46,7 @@ def test_rests_on_tilted_cylinder_with_its_own_material():
     sim.run(duration=0.3)
     p = sim.state()["position"][0]
     assert abs(p[0]) < 1e-9 and abs(p[1]) < 1e-9
-    assert 0.0254 + R - p[2] == pytest.approx(static_overlap(GLASS), rel=0.01)
+    assert 0.0254 + R - p[2] == pytest.approx(static_overlap(GLASS), rel=1e-6)
 
 
 def test_particle_inside_container_cylinder_rests_on_its_wall():
@@ -53,7 +55,7 @@ def test_particle_inside_container_cylinder_rests_on_its_wall():
     sim.add_particles([[-0.02 + R * 1.01, 0, 0]], R, "bead")
     sim.run(duration=0.3)
     x = sim.state()["position"][0, 0]
-    assert x - (-0.02 + R) == pytest.approx(-static_overlap(STEEL), rel=0.01)
+    assert x - (-0.02 + R) == pytest.approx(-static_overlap(STEEL), rel=1e-6)
 
 
 def test_bounded_plane_holds_inside_and_lets_pass_outside():
@@ -62,7 +64,7 @@ def test_bounded_plane_holds_inside_and_lets_pass_outside():
     sim.add_particles([[0.005, 0, R * 1.01], [0.015, 0, R * 1.01]], R, "bead")
     sim.run(duration=0.2)
     z = sim.state()["position"][:2, 2]
-    assert R - z[0] == pytest.approx(static_overlap(STEEL), rel=0.01)
+    assert R - z[0] == pytest.approx(static_overlap(STEEL), rel=1e-6)
     assert z[1] < -0.1  # missed the rectangle: free fall, ½ g t² ≈ 0.2 m
 
 
@@ -71,7 +73,7 @@ def test_slot_gate_holds_then_discharges_and_reports():
     sim = make(walls)
     idx = sim.add_particles([[0, 0, R * 1.01]], R, "bead", tag=7)
     sim.run(duration=0.1)
-    assert R - sim.state()["position"][0, 2] == pytest.approx(static_overlap(STEEL), rel=0.01)
+    assert R - sim.state()["position"][0, 2] == pytest.approx(static_overlap(STEEL), rel=1e-6)
     assert len(sim.discharged()) == 0
     t_open = sim.time
     sim.set_gate("outlet", open=True)
@@ -91,7 +93,7 @@ def test_slot_floor_outside_aperture_is_solid():
     sim.add_particles([[0.02, 0, R * 1.01], [0.0, 0.0, R * 1.01]], R, "bead")
     sim.run(duration=0.2)
     s = sim.state()
-    assert R - s["position"][0, 2] == pytest.approx(static_overlap(STEEL), rel=0.01)
+    assert R - s["position"][0, 2] == pytest.approx(static_overlap(STEEL), rel=1e-6)
     assert not s["active"][1] and len(sim.discharged()) == 1
 
 
