@@ -1,0 +1,344 @@
+"""The ``tdem`` command line. Commands are thin: parse, load config, call the library, write a
+summary beside the outputs. Heavy imports (Taichi, numpy, trimesh) happen inside commands so
+``tdem --help`` is instant."""
+
+import datetime as _dt
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(help="tdem: DEM of granular flow through moving-bed heat exchangers.", no_args_is_help=True,
+                  pretty_exceptions_enable=False)
+sweep_app = typer.Typer(help="Design sweeps: one run per case, a summary CSV, resumable.", no_args_is_help=True)
+geometry_app = typer.Typer(help="Exchanger geometry: presets, volume, mesh export.", no_args_is_help=True)
+app.add_typer(sweep_app, name="sweep")
+app.add_typer(geometry_app, name="geometry")
+
+OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: a new folder under runs/).")]
+ArchOpt = Annotated[str | None, typer.Option("--arch", help="Backend: cpu (default), cuda, vulkan, metal.")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (fill positions, radii).")]
+ConfigOpt = Annotated[Path | None, typer.Option("--config", "-c", help="Run config TOML (see README).")]
+GeomOpt = Annotated[str | None, typer.Option("--geometry", "-g", help="Geometry preset name or TOML path.")]
+DurOpt = Annotated[float | None, typer.Option("--duration", help="Discharge time to simulate [s].")]
+SettleOpt = Annotated[float | None, typer.Option("--settle", help="Fill/settle time before opening [s].")]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+
+
+def _default_out(kind: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    p = Path("runs") / f"{kind}-{stamp}"
+    k = 1
+    while p.exists():
+        k += 1
+        p = Path("runs") / f"{kind}-{stamp}-{k}"
+    return p
+
+
+def _config(config, geometry=None, arch=None, seed=None, duration=None, settle=None, extra_run=None):
+    from sweeps.config import load_config
+
+    run = {"geometry": geometry, "arch": arch, "seed": seed, "discharge_s": duration, "settle_s": settle}
+    run.update(extra_run or {})
+    return load_config(config, overrides={"run": run})
+
+
+def _fail(msg: str) -> None:
+    typer.secho(f"error: {msg}", fg=typer.colors.RED, err=True)
+    raise typer.Exit(2)
+
+
+def _print_summary(s: dict, out: Path) -> None:
+    st = s.get("steady", {})
+    q = st.get("mass_flow_gps", {})
+    line = f"{s['status']}: {s['geometry']['name']}, outlet {s['geometry']['outlet_width_mm']:g} mm"
+    if q:
+        line += f", mass flow {q['mean']:.1f} ± {q['stderr']:.1f} g/s"
+    typer.echo(line)
+    for a, v in st.get("area_velocity_mm_s", {}).items():
+        typer.echo(f"  area {a}: wall {v['wall']['mean']:.2f} mm/s, bulk {v['bulk']['mean']:.2f} mm/s")
+    if s.get("message"):
+        typer.echo(f"  {s['message']}")
+    typer.echo(f"outputs in {out}")
+
+
+def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
+    from sweeps.run import run_exchanger  # noqa: I001
+    from taichi_dem.errors import ConfigError, SimulationError
+
+    try:
+        s = run_exchanger(cfg, out, progress=not quiet, resume=resume)
+    except (ConfigError, ValueError, FileNotFoundError) as e:  # GeometryError is a ValueError
+        _fail(str(e))
+    except SimulationError as e:
+        typer.secho(f"run stopped: {e}", fg=typer.colors.RED, err=True)
+        typer.echo(f"outputs written so far are in {out}")
+        raise typer.Exit(1) from None
+    _print_summary(s, out)
+    if s["status"] == "interrupted":
+        raise typer.Exit(130)
+    return s
+
+
+@app.command()
+def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duration: DurOpt = 2.5,
+         quiet: QuietOpt = False):
+    """Main job: a small exchanger (preset "mini") filled, then discharged with recycling, to GIF + CSV."""
+    out = out or _default_out("demo")
+    cfg = _config(None, geometry="mini", arch=arch, seed=seed, duration=duration, settle=0.5)
+    _run_one(cfg, out, quiet)
+
+
+@app.command()
+def run(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annotated[float | None, typer.Option(
+        "--outlet-width", help="Outlet width [mm] (overrides the preset).")] = None,
+        duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
+        seed: SeedOpt = None, quiet: QuietOpt = False,
+        resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder from its "
+                                                    "checkpoint (--duration may extend it).")] = None):
+    """Run one exchanger discharge from a config file and/or options."""
+    from taichi_dem.errors import ConfigError
+
+    if resume is not None:
+        if not (resume / "config.toml").exists():
+            _fail(f"--resume: no config.toml in {resume}")
+        try:
+            cfg = _config(resume / "config.toml", duration=duration)
+        except ConfigError as e:
+            _fail(str(e))
+        _run_one(cfg, resume, quiet, resume=True)
+        return
+    out = out or _default_out("run")
+    try:
+        cfg = _config(config, geometry, arch, seed, duration, settle, {"outlet_width_mm": outlet_width})
+    except ConfigError as e:
+        _fail(str(e))
+    _run_one(cfg, out, quiet)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        _fail(f"{what} must be comma-separated numbers, got {text!r}")
+    if not vals:
+        _fail(f"{what} is empty")
+    return vals
+
+
+def _sweep(cases, out: Path, quiet: bool):
+    from sweeps.design import run_cases
+
+    rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
+    for r in rows:
+        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s")
+    typer.echo(f"summary: {out / 'sweep.csv'}")
+    return rows
+
+
+@sweep_app.command("outlet")
+def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet widths in mm, e.g. 6,8.8,12,16")],
+                 config: ConfigOpt = None, geometry: GeomOpt = None, duration: DurOpt = None,
+                 settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
+                 quiet: QuietOpt = False):
+    """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
+    from sweeps.design import beverloo_report, outlet_cases
+    from taichi_dem.errors import ConfigError
+
+    out = out or _default_out("sweep-outlet")
+    try:
+        base = _config(config, geometry, arch, seed, duration, settle)
+        cases = outlet_cases(base, _floats(widths, "--widths"))
+        from sweeps.run import load_geometry
+
+        for c in cases:
+            load_geometry(c.cfg)  # refuse bad widths before any run
+    except (ConfigError, ValueError) as e:
+        _fail(str(e))
+    rows = _sweep(cases, out, quiet)
+    fit = beverloo_report(rows, base)
+    (out / "beverloo.json").write_text(json.dumps(fit, indent=2))
+    if fit["ok"]:
+        typer.echo(f"Beverloo slot fit: C = {fit['C']:.3f} ± {fit['C_err']:.3f}, "
+                   f"k = {fit['k']:.2f} ± {fit['k_err']:.2f}")
+    else:
+        typer.echo(f"Beverloo fit not possible: {fit['reason']}")
+    if fit.get("jammed_widths_mm"):
+        typer.echo(f"jammed widths: {fit['jammed_widths_mm']} mm")
+
+
+@sweep_app.command("tubes")
+def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="Geometry presets, e.g. seed,inline")],
+                config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
+                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False):
+    """Tube-arrangement sweep over geometry presets."""
+    from sweeps.design import tube_cases
+    from taichi_dem.errors import ConfigError
+
+    out = out or _default_out("sweep-tubes")
+    names = [a.strip() for a in arrangement.split(",") if a.strip()]
+    try:
+        from geometry import load_exchanger
+
+        for n in names:
+            load_exchanger(n)
+        base = _config(config, None, arch, seed, duration, settle)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    _sweep(tube_cases(base, names), out, quiet)
+
+
+@app.command()
+def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, mini (smoke) or all")] = "20k",
+          steps: Annotated[int, typer.Option("--steps", help="Timed steps per case.")] = 400,
+          threads: Annotated[int | None, typer.Option("--threads", help="CPU threads (default: all).")] = None,
+          sizes: Annotated[str, typer.Option("--sizes", help="Particle counts of the scaling series.")] =
+          "10000,20000,50000,100000,200000",
+          precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
+          json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
+          execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
+          arch: ArchOpt = None):
+    """Benchmark standard cases (fixed seeds); times only simulation steps."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from sweeps import bench as B
+
+    names = ["full", "20k", "scaling"] if case == "all" else [case]
+    for n in names:
+        if n not in B.CASES and n != "scaling":
+            _fail(f"--case must be one of {sorted(B.CASES) + ['scaling', 'all']}, got {n!r}")
+    results = []
+    for n in names:
+        if n == "scaling":
+            results += B.bench_scaling([int(v) for v in _floats(sizes, "--sizes")], steps=max(20, steps // 4),
+                                       arch=arch or "cpu", threads=threads, precision=precision, execution=execution)
+        else:
+            results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision,
+                                             execution=execution))
+    t = Table(title="tdem bench")
+    for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
+                "threads", "mass flow g/s"):
+        t.add_column(col, justify="right")
+    for r in results:
+        q = f"{r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f}" if "mass_flow_gps" in r else "-"
+        t.add_row(r["case"], f"{r['particles']:,}", str(r["steps"]), f"{r['ms_per_step']:.2f}",
+                  f"{r['particle_steps_per_s']:.3g}", f"{r['contacts_per_step']:,}", str(r["bytes_per_particle"]),
+                  f"{r['compile_warmup_s']:.1f}", str(r["threads"]), q)
+    Console().print(t)
+    for r in results:
+        typer.echo(f"{r['case']} ({r['particles']:,}): kernel ms " +
+                   ", ".join(f"{k}={v:.3f}" for k, v in r["kernel_ms"].items()))
+    if json_out is not None:
+        B.write_json(results if len(results) > 1 else results[0], json_out)
+        typer.echo(f"wrote {json_out}")
+
+
+SizeOpt = Annotated[str, typer.Option("--size", help="full (the real apparatus) or small (reduced, for quick checks)")]
+ModelOpt = Annotated[str | None, typer.Option("--model", help="Model TOML with a [model] table (default: the "
+                                              "paper's parameters).")]
+ObsOpt = Annotated[str | None, typer.Option("--observables", help="Comma-separated observable names (default: all).")]
+
+
+def _names(text: str | None) -> list[str] | None:
+    return [t.strip() for t in text.split(",") if t.strip()] if text else None
+
+
+def _data_command(fn, out: Path, **kw):
+    try:
+        typer.echo(fn(out=out, **kw))
+    except (ValueError, FileNotFoundError) as e:  # DataError, ConfigError, GeometryError
+        _fail(str(e))
+    typer.echo(f"outputs in {out}")
+
+
+@app.command()
+def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML path or name in assets/data)")],
+             model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
+             seed: SeedOpt = None):
+    """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
+    from sweeps.studies.commands import cmd_validate
+
+    _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
+                  seed=seed or 0, observables=_names(observables))
+
+
+@app.command()
+def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
+              params: Annotated[str, typer.Option("--params", help="Parameters to fit, e.g. all.rolling_friction")],
+              observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
+              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+    """Fit model parameters to measured observables (derivative-free, within a run budget)."""
+    from sweeps.studies.commands import cmd_calibrate
+
+    _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
+                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
+
+
+@app.command()
+def diagnose(data: Annotated[str, typer.Argument(help="Measurement set")], model: ModelOpt = None,
+             observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
+             budget: Annotated[int, typer.Option("--budget", help="Model runs per candidate")] = 4,
+             replicates: Annotated[int, typer.Option("--replicates", min=1,
+                                                     help="Baseline seeds (their spread floors σ_pred)")] = 1):
+    """What the model gets wrong, which candidate extension explains it, and the gain."""
+    from sweeps.studies.commands import cmd_diagnose
+
+    _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
+                  seed=seed or 0, budget_per_candidate=budget, observables=_names(observables),
+                  replicates=replicates)
+
+
+@app.command()
+def experiment(name: Annotated[str, typer.Argument(help="rolling, beaker, repose or discharge")],
+               param: Annotated[list[str] | None, typer.Option("--param", help="k=v, e.g. all.rolling_friction=0.03"
+                                                               )] = None,
+               size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+    """Run one virtual experiment and print its predictions."""
+    from sweeps.studies.commands import cmd_experiment
+
+    _data_command(cmd_experiment, out or _default_out(f"experiment-{name}"), name=name, params=param,
+                  size=size, seed=seed or 0)
+
+
+@geometry_app.command("info")
+def geometry_info(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed"):
+    """Dimensions, free volume (analytic and mesh) and velocity areas of a geometry."""
+    import geometry as geo
+
+    try:
+        g = geo.load_exchanger(name)
+    except (ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    va = g.free_volume()
+    vm = geo.mesh_volume(g)
+    typer.echo(f"{g.name}: {g.width*1e3:g} x {g.depth*1e3:g} x {g.height*1e3:g} mm, outlet {g.outlet_width*1e3:g} mm, "
+               f"{len(g.tubes)} tubes")
+    typer.echo(f"free volume: analytic {va*1e9:,.2f} mm3, mesh {vm*1e9:,.2f} mm3 ({(vm/va-1)*100:+.4f} %)")
+    for k, b in sorted(geo.velocity_areas(g).items()):
+        typer.echo(f"area {k}: x {b.x0*1e3:.1f}-{b.x1*1e3:.1f} mm, z {b.z0*1e3:.1f}-{b.z1*1e3:.1f} mm")
+
+
+@geometry_app.command("export")
+def geometry_export(name: Annotated[str, typer.Argument(help="Preset name or TOML path")] = "seed",
+                    out: Annotated[Path, typer.Option("--out", help="STL file to write")] = Path("exchanger.stl")):
+    """Write an STL of the walls and tubes."""
+    import geometry as geo
+
+    try:
+        g = geo.load_exchanger(name)
+    except (ValueError, FileNotFoundError) as e:
+        _fail(str(e))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    geo.export_stl(g, out)
+    typer.echo(f"wrote {out}")
+
+
+def main():  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(app())
