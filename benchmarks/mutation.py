@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = [
     ("taichi_dem/contact/hertz_mindlin.py", ["hertz_mindlin"]),
     ("taichi_dem/contact/rolling.py", ["rolling_constant_torque", "rolling_epsd"]),
-    ("taichi_dem/wallset.py", ["_from_point", "_rect_gap", "plane_gap", "cylinder_gap", "slot_gap"]),
+    ("taichi_dem/walls/wallset.py", ["_from_point", "_rect_gap", "plane_gap", "cylinder_gap", "slot_gap"]),
     ("taichi_dem/simulation.py", ["_rotate_into_plane", "_resolve_contact", "_wall_entry", "_pair",
                                   "_kick_drift_i", "_kick_end_i"]),
     ("taichi_dem/neighbors.py", ["cell_coord", "_wall_near", "_sweep"]),
@@ -62,7 +62,7 @@ TESTS = {
     "neighbors": ["tests/unit/test_grid.py", "tests/unit/test_walls.py", "tests/unit/test_normal_impact.py"],
 }
 GROUP = {"taichi_dem/contact/hertz_mindlin.py": "contact", "taichi_dem/contact/rolling.py": "contact",
-         "taichi_dem/wallset.py": "walls", "taichi_dem/simulation.py": "integrator",
+         "taichi_dem/walls/wallset.py": "walls", "taichi_dem/simulation.py": "integrator",
          "taichi_dem/neighbors.py": "neighbors"}
 
 #: the two mutants of issue 21: (file, exact text, replacement)
