@@ -85,6 +85,8 @@ def impacts(angles, restitution, dt):
     sim.add_particles(pos, R, "al_oxide", velocity=np.stack([V * np.sin(t), np.zeros(n), -V * np.cos(t)], 1))
     sim.run(steps=int(round(2.2 * T_C / dt)))  # contact ≈ t_c, then free flight
     s = sim.state()
+    # the impact stays in its plane: nothing acts along y or turns about x or z
+    assert np.all(s["velocity"][:n, 1] == 0.0) and np.all(s["angular_velocity"][:n, [0, 2]] == 0.0)
     vt, vn = V * np.sin(t), V * np.cos(t)
     return s["velocity"][:n, 0] / vt, s["angular_velocity"][:n, 1] * R / vt, s["velocity"][:n, 2] / vn
 

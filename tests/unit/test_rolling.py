@@ -79,3 +79,16 @@ def test_epsd_rolls_once_tan_theta_exceeds_mu_r():
     a, _ = fit_acceleration(sim, z0, 4000)
     t = math.radians(theta)
     assert a == pytest.approx(5 / 7 * G * (math.sin(t) - mu_r * math.cos(t)), rel=2e-3)
+
+
+def test_constant_torque_at_rest_stays_at_rest_and_keeps_no_history(tmp_path):
+    # type A at zero rolling velocity has no direction: no torque (not 0/0), and the model keeps no
+    # rolling spring, so none is stored
+    sim, z0 = make("constant_torque", 0.05, 0.0)
+    sim.add_particles([[0, 0, z0]], R, "bead")
+    sim.run(steps=2000)
+    s = sim.state()
+    assert np.all(np.isfinite(s["angular_velocity"][0])) and np.abs(s["angular_velocity"][0]).max() < 1e-12
+    sim.save_checkpoint(tmp_path / "ck.npz")
+    mr = np.load(tmp_path / "ck.npz")["nb_mr"]
+    assert mr.size and np.all(mr == 0.0)

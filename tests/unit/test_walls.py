@@ -49,6 +49,17 @@ def test_rests_on_tilted_cylinder_with_its_own_material():
     assert 0.0254 + R - p[2] == pytest.approx(static_overlap(GLASS), rel=1e-6)
 
 
+@pytest.mark.parametrize("end", [1, -1])
+def test_rests_on_each_end_disc_of_a_cylinder(end):
+    # gravity along the axis presses the sphere onto one flat end of a finite solid cylinder (the
+    # nearest point on an end disc, off its axis), so δ is the flat-wall Hertz overlap
+    sim = make([Cylinder((0, 0, 0), (0, 0, 1), 0.01, 0.02, "steel")], gravity=(0, 0, -end * G))
+    sim.add_particles([[0.004, 0.0, end * (0.01 + R * 1.01)]], R, "bead")
+    sim.run(duration=0.3)
+    z = sim.state()["position"][0, 2]
+    assert end * z - 0.01 == pytest.approx(R - static_overlap(STEEL), rel=1e-6)
+
+
 def test_particle_inside_container_cylinder_rests_on_its_wall():
     # gravity along −x presses the sphere onto the inside of a vertical pot of radius 20 mm
     sim = make([Cylinder((0, 0, 0), (0, 0, 1), 0.02, 0.05, "steel", inside=True)], gravity=(-G, 0, 0))
