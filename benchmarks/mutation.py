@@ -207,6 +207,19 @@ def run_tests(work: Path, tests: list[str], timeout: float) -> tuple[str, float,
     return "killed", time.perf_counter() - t0, failed[0] if failed else last
 
 
+def markdown(results: list[dict]) -> str:
+    """The results as a markdown table, and the score."""
+    rows = ["| mutant (file:line:column) | source line | result | first failure |", "|---|---|---|---|"]
+    for r in results:
+        what = f"`{r['old']}` → `{r['new']}`" if r["new"] else f"`{r['old']}` removed"
+        why = r["detail"].split(" - ")[0].replace("FAILED ", "") if r["status"] == "killed" else ""
+        rows.append(f"| {r['file']}:{r['line']}:{r['col']} {what} ({r['what']}) | `{r['source']}` | "
+                    f"{r['status']} | {why} |")
+    killed = sum(r["status"].startswith("killed") for r in results)
+    rows.append(f"\nscore: {killed}/{len(results)} killed")
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("mutation.json"))
@@ -216,10 +229,14 @@ def main(argv=None) -> int:
     ap.add_argument("--keys", type=Path, help="run exactly the mutants listed (by key) in this JSON result file")
     ap.add_argument("--list", action="store_true", help="print the sample and stop")
     ap.add_argument("--resume", action="store_true", help="keep the results already in --out, run the rest")
+    ap.add_argument("--markdown", type=Path, help="print the results in this JSON file as a markdown table")
     ap.add_argument("--skip-baseline", action="store_true",
                     help="do not first check that the unmutated tests pass (only when just run)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant before it counts as killed")
     a = ap.parse_args(argv)
+    if a.markdown:
+        print(markdown(json.loads(a.markdown.read_text())["results"]))
+        return 0
     everything = enumerate_mutants()
     chosen = issue_mutants() + sample(everything, a.max, a.seed)
     if a.keys:
