@@ -70,16 +70,19 @@ def pour_retrying(mode: str):
             last = e
             time.sleep(0.5 * (k + 1))  # each try is a fresh runtime and a fresh probe
     msg = f"execution='threads' refused {THREADS_TRIES} times: {last}"
-    if os.environ.get("CI", "").lower() == "true":
+    if IN_CI:
         pytest.fail(msg + " (CI=true: not skipped)")
     pytest.skip(msg)
 
 
+IN_CI = os.environ.get("CI", "").lower() == "true"
+
+
 @pytest.mark.parametrize("mode", ["parallel", pytest.param("threads", marks=pytest.mark.skipif(
-    not TWO_CORES, reason="threads needs two CPU workers"))])
+    not TWO_CORES and not IN_CI, reason="threads needs two CPU workers"))])
 def test_modes_agree_bit_for_bit(mode, serial_run):
-    if mode == "threads" and os.environ.get("CI", "").lower() == "true":
-        assert TWO_CORES, "CI=true: the threads bit-identity test needs two cores"
+    if mode == "threads":
+        assert TWO_CORES, "CI=true: the threads bit-identity test needs two cores, this machine has one"
     s_ref, out_ref, builds = serial_run
     sim = pour_retrying(mode)
     assert sim.execution == mode
