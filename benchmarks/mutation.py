@@ -229,6 +229,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keys", type=Path, help="run exactly the mutants listed (by key) in this JSON result file")
     ap.add_argument("--list", action="store_true", help="print the sample and stop")
     ap.add_argument("--resume", action="store_true", help="keep the results already in --out, run the rest")
+    ap.add_argument("--tests", nargs="+", help="run these test files instead of the area's (e.g. to confirm "
+                    "that a new test kills a survivor)")
     ap.add_argument("--markdown", type=Path, help="print the results in this JSON file as a markdown table")
     ap.add_argument("--skip-baseline", action="store_true",
                     help="do not first check that the unmutated tests pass (only when just run)")
@@ -264,7 +266,7 @@ def main(argv=None) -> int:
             original = path.read_text()
             path.write_text(apply(m, original))
             try:
-                status, secs, why = run_tests(work, TESTS[GROUP[m.file]], a.timeout)
+                status, secs, why = run_tests(work, a.tests or TESTS[GROUP[m.file]], a.timeout)
             finally:
                 path.write_text(original)
             line = original.splitlines()[m.line - 1].strip()
