@@ -4,8 +4,8 @@ Each mutant is one small change of the source (an operator swapped, a constant m
 loosened, a sign dropped, min for max) inside the functions listed in :data:`TARGETS`: the contact
 laws, the wall contact geometry, the integrator and the neighbour search. For each, a scratch copy
 of the repository gets the changed file and ``pytest -x`` runs the physics unit tests on it in a
-fresh process; a failing (or hanging, or crashing) run kills the mutant, a passing one lets it
-survive. Survivors are listed with their diff line.
+fresh process; a failing (or crashing) run kills the mutant, a passing one lets it survive, and a run
+past ``--timeout`` is left undecided (a hang, or a loaded machine). Survivors are listed with their line.
 
 Why not mutmut: mutmut 3 runs mutants through trampolines that wrap every function in Python
 dispatch code, which Taichi cannot compile inside a kernel; rewriting the file, as here, changes
@@ -198,7 +198,8 @@ def run_tests(work: Path, tests: list[str], timeout: float) -> tuple[str, float,
         p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *present],
                            cwd=work, env=env, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return "killed (timeout)", time.perf_counter() - t0, ""
+        # not counted as killed: on a loaded machine the unmutated tests can take longer than the limit
+        return "timeout", time.perf_counter() - t0, ""
     tail = (p.stdout + p.stderr).strip().splitlines()
     last = tail[-1] if tail else ""
     if p.returncode == 0:
@@ -215,8 +216,9 @@ def markdown(results: list[dict]) -> str:
         why = r["detail"].split(" - ")[0].replace("FAILED ", "") if r["status"] == "killed" else ""
         rows.append(f"| {r['file']}:{r['line']}:{r['col']} {what} ({r['what']}) | `{r['source']}` | "
                     f"{r['status']} | {why} |")
-    killed = sum(r["status"].startswith("killed") for r in results)
-    rows.append(f"\nscore: {killed}/{len(results)} killed")
+    killed = sum(r["status"] == "killed" for r in results)
+    undecided = sum(r["status"] in ("timeout", "killed (timeout)") for r in results)
+    rows.append(f"\nscore: {killed}/{len(results) - undecided} killed ({undecided} undecided: timed out)")
     return "\n".join(rows)
 
 
@@ -278,8 +280,10 @@ def main(argv=None) -> int:
             a.out.write_text(json.dumps({"results": results}, indent=1))
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    killed = sum(r["status"].startswith("killed") for r in results)
-    print(f"score: {killed}/{len(results)} killed ({100.0 * killed / max(1, len(results)):.0f} %)")
+    killed = sum(r["status"] == "killed" for r in results)
+    decided = sum(r["status"] in ("killed", "survived") for r in results)
+    print(f"score: {killed}/{decided} killed ({100.0 * killed / max(1, decided):.0f} %), "
+          f"{len(results) - decided} timed out")
     for r in results:
         if r["status"] == "survived":
             print(f"  survived: {r['key']}  | {r['source']}")
