@@ -193,7 +193,7 @@ def scratch_copy() -> Path:
 def run_tests(work: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
     env = dict(os.environ, PYTHONPATH=str(work), TI_OFFLINE_CACHE_FILE_PATH=str(work / ".ti_cache"))
     t0 = time.perf_counter()
-    present = [t for t in tests if (work / t).exists()]
+    present = [t for t in tests if (work / t.split("::")[0]).exists()]  # files or test node ids
     try:
         p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *present],
                            cwd=work, env=env, capture_output=True, text=True, timeout=timeout)

@@ -1,5 +1,7 @@
 """The dense-grid Verlet list finds exactly the pairs brute force finds; history handling."""
 
+import math
+
 import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
@@ -250,3 +252,17 @@ def test_long_row_forces_are_hertz_for_every_partner():
     np.testing.assert_allclose(f[0], -(u * hertz[:, None]).sum(0), rtol=0, atol=1e-9 * hertz.max())
     assert not pool.ft.to_numpy()[: n][far].any() and not pool.mr.to_numpy()[: n][far].any()
     reset()
+
+
+def test_lists_are_rebuilt_as_often_as_the_skin_needs():
+    # a falling sphere: a rebuild is due when its next drift would take it past skin/2 from where the
+    # lists were built, so after a fall of D the rebuilds number D/(skin/2), give or take one (a rebuild
+    # every step is slow, a late one misses contacts)
+    sim = Simulation([MAT], [Interaction("m", "m", 0.5, 0.4)], capacity=1, precision="f64", dt=1e-5, skin=1e-3)
+    sim.add_particles([[0.0, 0.0, 0.0]], 0.001, "m", velocity=[[0.0, 0.0, -1.0]])
+    sim.run(steps=2000)
+    fall = -float(sim.state()["position"][0, 2])
+    step = (1.0 + 9.81 * 0.02) * 1e-5  # the longest drift
+    half = 0.5e-3
+    rebuilds = sim.grid.builds - 1  # the first build is at the start
+    assert math.floor(fall / half) <= rebuilds <= fall / (half * (1 - 1e-3) - step) + 1
