@@ -44,11 +44,12 @@ TARGETS = [
     ("taichi_dem/contact/hertz_mindlin.py", ["hertz_mindlin"]),
     ("taichi_dem/contact/rolling.py", ["rolling_constant_torque", "rolling_epsd"]),
     ("taichi_dem/walls/wallset.py", ["_from_point", "_rect_gap", "plane_gap", "cylinder_gap", "slot_gap"]),
-    ("taichi_dem/simulation.py", ["_rotate_into_plane", "_resolve_contact", "_wall_entry", "_pair",
-                                  "_kick_drift_i", "_kick_end_i"]),
+    ("taichi_dem/contact/forces.py", ["rotate_into_plane", "contact", "wall_entry", "pair_contact"]),
+    ("taichi_dem/step.py", ["kick_drift", "kick_end"]),
     ("taichi_dem/neighbors.py", ["cell_coord", "_wall_near", "_sweep"]),
 ]
-CONTACT = ("taichi_dem/contact/",)
+#: the contact laws proper (contact/forces.py, the assembly of a contact, counts with the integrator)
+CONTACT = ("taichi_dem/contact/hertz_mindlin.py", "taichi_dem/contact/rolling.py")
 
 #: the physics unit tests, fastest first within each group (``-x`` stops at the first failure)
 TESTS = {
@@ -62,7 +63,8 @@ TESTS = {
     "neighbors": ["tests/unit/test_grid.py", "tests/unit/test_walls.py", "tests/unit/test_normal_impact.py"],
 }
 GROUP = {"taichi_dem/contact/hertz_mindlin.py": "contact", "taichi_dem/contact/rolling.py": "contact",
-         "taichi_dem/walls/wallset.py": "walls", "taichi_dem/simulation.py": "integrator",
+         "taichi_dem/walls/wallset.py": "walls", "taichi_dem/contact/forces.py": "integrator",
+         "taichi_dem/step.py": "integrator",
          "taichi_dem/neighbors.py": "neighbors"}
 
 #: the two mutants of issue 21: (file, exact text, replacement)
