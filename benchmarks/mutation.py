@@ -11,8 +11,8 @@ Why not mutmut: mutmut 3 runs mutants through trampolines that wrap every functi
 dispatch code, which Taichi cannot compile inside a kernel; rewriting the file, as here, changes
 the source Taichi compiles. Taichi's offline cache is keyed on the compiled IR, so a mutant's
 kernels are compiled afresh while the untouched ones load from the cache (each run uses its own
-cache directory under the scratch copy). ``--check`` runs the two mutants of issue 21 first, and
-stops if either survives (a mutant that changes nothing that runs would survive).
+cache directory under the scratch copy). ``--check`` runs the reviewer's two mutants first (halved
+tangential damping, EPSD k_r × 0.5 / 2.25, labelled "issue 21" in the results) and stops if either survives (a mutant that changes nothing that runs would survive).
 
 Usage::
 
@@ -67,7 +67,7 @@ GROUP = {"taichi_dem/contact/hertz_mindlin.py": "contact", "taichi_dem/contact/r
          "taichi_dem/step.py": "integrator",
          "taichi_dem/neighbors.py": "neighbors"}
 
-#: the two mutants of issue 21: (file, exact text, replacement)
+#: the reviewer's two mutants (the suite once let them survive): (file, exact text, replacement)
 ISSUE_MUTANTS = [
     ("taichi_dem/contact/hertz_mindlin.py", "c_t = (-2.0 * SQRT_5_6 * p.beta)", "c_t = (-1.0 * SQRT_5_6 * p.beta)"),
     ("taichi_dem/contact/rolling.py", "k_r = 2.25 * kn", "k_r = 0.5 * kn"),
