@@ -12,7 +12,8 @@ dispatch code, which Taichi cannot compile inside a kernel; rewriting the file, 
 the source Taichi compiles. Taichi's offline cache is keyed on the compiled IR, so a mutant's
 kernels are compiled afresh while the untouched ones load from the cache (each run uses its own
 cache directory under the scratch copy). ``--check`` runs the reviewer's two mutants first (halved
-tangential damping, EPSD k_r × 0.5 / 2.25, labelled "issue 21" in the results) and stops if either survives (a mutant that changes nothing that runs would survive).
+tangential damping, EPSD k_r × 0.5 / 2.25, labelled "issue 21" in the results) and stops if either
+survives (a mutant that changes nothing that runs would survive).
 
 Usage::
 
