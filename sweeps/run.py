@@ -686,8 +686,15 @@ class ExchangerRun:
                    "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
                    "last_discharge_t": st.last_discharge_t, "next_uid": st.next_uid,
                    "rng": self.rng.bit_generator.state,
-                   "fill_state": getattr(self, "fill_state", None), "timings": self.timings}
-        return {"t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled, "uid": st.uid,
+                   "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
+                   "interval_mass": self._interval_mass,
+                   "last_sample_t": None if self.last_sample is None else self.last_sample.t}
+        last = {}
+        if self.last_sample is not None:
+            # the next sample's displacement velocities and mass flow span the resume
+            last = {"last_position": self.last_sample.position, "last_generation": self.last_sample.generation,
+                    "last_active": self.last_sample.active}
+        return {**last, "t_insert": st.t_insert, "generation": st.generation, "recycled": st.recycled, "uid": st.uid,
                 "residence": np.array(st.residence), "residence_recycled": np.array(st.residence_recycled),
                 "host_json": np.array(json.dumps(scalars, default=_json_default))}
 
@@ -717,6 +724,10 @@ class ExchangerRun:
         st.phase, st.t_open, st.pending = h["phase"], h["t_open"], h["pending"]
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]
+        self._interval_mass = h.get("interval_mass", 0.0)
+        if h.get("last_sample_t") is not None and "last_position" in x:
+            self.last_sample = Sample(h["last_sample_t"], x["last_position"], x["last_generation"],
+                                      x["last_active"].astype(bool))
         self.rng.bit_generator.state = h["rng"]
         if h["fill_state"] is not None:
             self.fill_state = h["fill_state"]

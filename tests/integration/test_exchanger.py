@@ -1,5 +1,6 @@
 """Exchanger runs on the small presets: stiffness independence, interruption, recycling."""
 
+import csv
 import json
 
 import numpy as np
@@ -140,6 +141,12 @@ def test_resume_from_checkpoint_continues_exactly(tmp_path):
     assert np.array_equal(resumed.sim.state()["position"], ref)
     t = [float(line.split(",")[0]) for line in (tmp_path / "split" / "timeseries.csv").read_text().splitlines()[1:]]
     assert all(b > a for a, b in zip(t, t[1:], strict=False))
+    # the samples that span the resume (displacement velocities, mass flow) read as in the straight run
+    def rows(run):
+        with (tmp_path / run / "timeseries.csv").open() as fh:
+            return [{k: (v if k == "phase" else float(v)) for k, v in r.items() if k != "wall_time_s"}
+                    for r in csv.DictReader(fh)]
+    assert rows("split") == rows("straight")
 
 
 def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
