@@ -28,8 +28,9 @@ def slot_flow(b, L, d, rho_b, C, k, g=9.81):
 def fit_slot(widths, flows, L, d, rho_b, errors=None, g=9.81) -> dict:
     """Fit C and k to (width [m], mass flow [kg/s]) points; needs three or more flowing widths.
 
-    Returns {"ok", "C", "C_err", "k", "k_err", "residuals_kg_s", "chi2", "dof"}, or {"ok": False,
-    "reason"} when there are too few flowing widths.
+    Returns {"ok", "C", "C_err", "k", "k_err", "residuals_kg_s", "chi2", "dof", "cov" (of (C, k)),
+    "slot_length_m", "diameter_m", "bulk_density_kg_m3", "g_m_s2"}, or {"ok": False, "reason"} when there
+    are too few flowing widths.
     """
     from scipy.optimize import curve_fit
 
@@ -55,6 +56,29 @@ def fit_slot(widths, flows, L, d, rho_b, errors=None, g=9.81) -> dict:
     residuals = w - model(b, c, k)
     with np.errstate(invalid="ignore"):
         c_err, k_err = (float(v) for v in np.sqrt(np.diag(cov)))
+    # the law's constants and the covariance go with the fit, so a plot can draw the curve and its band
     return {"ok": True, "C": float(c), "C_err": c_err, "k": float(k), "k_err": k_err,
             "residuals_kg_s": residuals.tolist(), "chi2": float(np.sum((residuals / sig) ** 2)),
-            "dof": len(w) - 2}
+            "dof": len(w) - 2, "cov": np.asarray(cov, float).tolist(), "slot_length_m": float(L),
+            "diameter_m": float(d), "bulk_density_kg_m3": float(rho_b), "g_m_s2": float(g)}
+
+
+def slot_flow_band(fit: dict, b) -> tuple[np.ndarray, np.ndarray | None]:
+    """The fitted law W(b) [kg/s] at widths ``b`` [m] and its standard deviation from the covariance of
+    (C, k), linearised (None when the covariance is not finite); ``fit`` as :func:`fit_slot` returns it.
+
+    With s = b − k d: ∂W/∂C = W / C and ∂W/∂k = −C ρ_b √g d [s^{3/2} + 3/2 (L − k d) s^{1/2}];
+    var W = J Σ Jᵀ, J = (∂W/∂C, ∂W/∂k).
+    """
+    b = np.asarray(b, float)
+    c, k = fit["C"], fit["k"]
+    L, d, rho, g = fit["slot_length_m"], fit["diameter_m"], fit["bulk_density_kg_m3"], fit.get("g_m_s2", 9.81)
+    w = slot_flow(b, L, d, rho, c, k, g)
+    cov = np.asarray(fit["cov"], float)
+    if not np.all(np.isfinite(cov)):
+        return w, None
+    s = np.clip(b - k * d, 0, None)
+    dw_dc = w / c if c > 0 else np.zeros_like(w)
+    dw_dk = -c * rho * math.sqrt(g) * d * (s**1.5 + 1.5 * max(L - k * d, 0.0) * s**0.5)
+    var = dw_dc**2 * cov[0, 0] + 2 * dw_dc * dw_dk * cov[0, 1] + dw_dk**2 * cov[1, 1]
+    return w, np.sqrt(np.clip(var, 0, None))

@@ -64,6 +64,17 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(f"outputs in {out}")
 
 
+def _plot(name: str, folder: Path) -> None:
+    """Draw ``sweeps.plots.<name>(folder)`` at the end of a command."""
+    from sweeps import plots
+
+    try:
+        typer.echo(f"plot: {getattr(plots, name)(folder)}")
+    except Exception as e:  # the results are on disk already: a failed plot must not turn them into an error
+        typer.secho(f"warning: plot not written ({type(e).__name__}: {e}); `tdem plot {folder}` redraws it",
+                    fg=typer.colors.YELLOW, err=True)
+
+
 def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
     from sweeps.run import run_exchanger  # noqa: I001
     from taichi_dem.errors import ConfigError, SimulationError
@@ -77,6 +88,7 @@ def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
         typer.echo(f"outputs written so far are in {out}")
         raise typer.Exit(1) from None
     _print_summary(s, out)
+    _plot("plot_run", out)
     if s["status"] == "interrupted":
         raise typer.Exit(130)
     return s
@@ -97,15 +109,17 @@ def run(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annota
         duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
         seed: SeedOpt = None, quiet: QuietOpt = False,
         resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder from its "
-                                                    "checkpoint (--duration may extend it).")] = None):
+                                                    "checkpoint with its saved config (--duration may extend "
+                                                    "it; other options that differ are refused).")] = None):
     """Run one exchanger discharge from a config file and/or options."""
     from taichi_dem.errors import ConfigError
 
     if resume is not None:
-        if not (resume / "config.toml").exists():
-            _fail(f"--resume: no config.toml in {resume}")
+        from sweeps.resume import resume_config
+
         try:
-            cfg = _config(resume / "config.toml", duration=duration)
+            cfg = resume_config(resume, duration, config=config, out=out, geometry=geometry,
+                                outlet_width_mm=outlet_width, arch=arch, seed=seed, settle_s=settle)
         except ConfigError as e:
             _fail(str(e))
         _run_one(cfg, resume, quiet, resume=True)
@@ -167,6 +181,7 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
         typer.echo(f"Beverloo fit not possible: {fit['reason']}")
     if fit.get("jammed_widths_mm"):
         typer.echo(f"jammed widths: {fit['jammed_widths_mm']} mm")
+    _plot("plot_outlet_sweep", out)
 
 
 @sweep_app.command("tubes")
@@ -188,6 +203,7 @@ def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="
     except (ConfigError, ValueError, FileNotFoundError) as e:
         _fail(str(e))
     _sweep(tube_cases(base, names), out, quiet)
+    _plot("plot_tube_sweep", out)
 
 
 @app.command()
@@ -257,24 +273,28 @@ def _data_command(fn, out: Path, **kw):
 @app.command()
 def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML path or name in assets/data)")],
              model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
-             seed: SeedOpt = None):
+             seed: SeedOpt = None, arch: ArchOpt = None):
     """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
     from sweeps.studies.commands import cmd_validate
 
-    _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
-                  seed=seed or 0, observables=_names(observables))
+    out = out or _default_out("validate")
+    _data_command(cmd_validate, out, data=data, model=model, size=size,
+                  seed=seed or 0, observables=_names(observables), arch=arch)
+    _plot("plot_validation", out)
 
 
 @app.command()
 def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
               params: Annotated[str, typer.Option("--params", help="Parameters to fit, e.g. all.rolling_friction")],
               observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
-              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
+              arch: ArchOpt = None):
     """Fit model parameters to measured observables (derivative-free, within a run budget)."""
     from sweeps.studies.commands import cmd_calibrate
 
     _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
-                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
+                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0,
+                  arch=arch)
 
 
 @app.command()
@@ -294,32 +314,51 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
                  "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
              controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
              strength: Annotated[list[float] | None, typer.Option(
-                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None):
+                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
+             arch: ArchOpt = None):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
 
     if self_test:
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
-                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)))
+                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)),
+                      arch=arch)
         return
     if data is None:
         _fail("diagnose needs a measurement set (or --self-test)")
-    _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
+    out = out or _default_out("diagnose")
+    _data_command(cmd_diagnose, out, data=data, model=model, size=size,
                   seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
-                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations)
+                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
+                  arch=arch)
+    _plot("plot_diagnosis", out)
 
 
 @app.command()
 def experiment(name: Annotated[str, typer.Argument(help="rolling, beaker, repose or discharge")],
                param: Annotated[list[str] | None, typer.Option("--param", help="k=v, e.g. all.rolling_friction=0.03"
                                                                )] = None,
-               size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+               size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None, arch: ArchOpt = None):
     """Run one virtual experiment and print its predictions."""
     from sweeps.studies.commands import cmd_experiment
 
     _data_command(cmd_experiment, out or _default_out(f"experiment-{name}"), name=name, params=param,
-                  size=size, seed=seed or 0)
+                  size=size, seed=seed or 0, arch=arch)
+
+
+@app.command()
+def plot(folder: Annotated[Path, typer.Argument(help="A run, sweep, validation or diagnosis folder")]):
+    """Redraw the PNGs of a folder and its subfolders from their CSV/JSON files (timeseries.png,
+    sweep.png, validation.png, diagnosis.png)."""
+    from sweeps.plots import plot_folder
+
+    try:
+        paths = plot_folder(folder)
+    except (FileNotFoundError, ValueError, KeyError) as e:
+        _fail(f"{folder}: {e}")
+    for p in paths:
+        typer.echo(f"wrote {p}")
 
 
 @geometry_app.command("info")

@@ -4,8 +4,9 @@ re-inserting discharged particles at the top, measure, and write the outputs.
 Outputs in the run directory:
 ``config.toml`` (resolved), ``timeseries.csv`` (one row per sensor interval, flushed as
 written), ``summary.json`` (status, steady-state means ± standard errors, packing fraction,
-residence times, timings, version, seed), ``flow.gif`` (+ ``frames/`` if asked),
-``vtk/*.vtu`` (optional), ``checkpoint.npz`` (end state; resumable), ``fill.npz`` (the settled
+residence times, timings, version, seed), ``flow.gif`` (+ ``frames/`` if asked; else the frames wait in
+``.frames/`` until the GIF is written), ``vtk/particles_*.vtu`` + ``vtk/particles.pvd`` (optional; the
+collection ParaView opens as a time series), ``checkpoint.npz`` (end state; resumable), ``fill.npz`` (the settled
 fill at the opening, when checkpoints are asked for: candidates that cannot change the fill start
 from it), ``tracks.bin`` (glass-layer positions with persistent ids, when tracks are asked for).
 """
@@ -23,14 +24,17 @@ from typing import NamedTuple
 import numpy as np
 
 import geometry as geo
+from sweeps import frames as run_frames
 from sweeps.config import RunConfig, to_toml
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
+from sweeps.vtk_series import VtkSeries
 from taichi_dem import __version__
 from taichi_dem.errors import ConfigError, SimulationError
 
 BAND_COUNT = 4
 SPEED_SCALE_MM_S = 50.0  # fixed colour scale of speed frames, so frames of a GIF compare
 SERIES_AREAS = ("a", "b", "c", "d")
+GIF_FPS = 10
 
 
 def load_geometry(cfg: RunConfig) -> "geo.ExchangerGeometry":
@@ -174,6 +178,7 @@ class ExchangerRun:
         self._samplers: list = []
         self._interval_mass = 0.0  # discharged since the last sample [kg]
         self._recorder = None
+        self._vtk_series = None
         self._csv = None
 
     def add_sampler(self, fn) -> None:
@@ -514,17 +519,7 @@ class ExchangerRun:
             return
         from taichi_dem import render
 
-        if self._recorder is None:
-            lo, hi = ((0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max))
-            hpx = self.cfg.output.frame_height_px
-            front = render.Renderer((lo, hi), view="front", height_px=hpx)
-            side = render.Renderer((lo, hi), view="side", height_px=hpx)
-            seg_f, seg_s = self._segments()
-            frames_dir = self.out / "frames" if self.cfg.output.save_pngs else None
-            cbar = (0.0, SPEED_SCALE_MM_S, "speed [mm/s]") if self.cfg.output.color_by == "speed" else None
-            self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
-                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir,
-                                                  colorbar=cbar)
+        self._ensure_recorder()
         s = self.sim.state()
         a = s["active"]
         if self.cfg.output.color_by == "speed":
@@ -534,18 +529,45 @@ class ExchangerRun:
         cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self._q_so_far():.1f} g/s"
         self._recorder.capture(s["position"][a], s["radius"][a], colors, caption=cap)
 
-    def _vtk(self):
-        import meshio
+    def _ensure_recorder(self):
+        from taichi_dem import render
 
+        if self._recorder is None:
+            lo, hi = ((0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max))
+            hpx = self.cfg.output.frame_height_px
+            front = render.Renderer((lo, hi), view="front", height_px=hpx)
+            side = render.Renderer((lo, hi), view="side", height_px=hpx)
+            seg_f, seg_s = self._segments()
+            frames_dir = run_frames.frames_dir(self.out, self.cfg.output.save_pngs)  # kept as they go, for resumes
+            cbar = (0.0, SPEED_SCALE_MM_S, "speed [mm/s]") if self.cfg.output.color_by == "speed" else None
+            self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
+                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir,
+                                                  colorbar=cbar)
+
+    def _restore_outputs(self, frames: int | None) -> None:
+        """A resumed run continues the frames of its GIF and its VTK series from the checkpoint's time."""
+        if self.cfg.output.frame_interval_s > 0:
+            self._ensure_recorder()
+            if frames is None:  # a checkpoint that did not count its frames: the GIF's, all of them
+                gif = self.out / "flow.gif"
+                kept, note = (run_frames.gif_frames(gif, GIF_FPS) if gif.exists() else []), ""
+                frames = len(kept)
+            else:
+                kept, note = run_frames.earlier_frames(self.out, frames, self.cfg.output.save_pngs, GIF_FPS)
+            self._recorder.restore(kept, count=frames)
+            if note:
+                self.message += note
+        if (self.out / "vtk" / "particles.pvd").exists():
+            self._vtk_series = VtkSeries(self.out / "vtk")
+            self._vtk_series.truncate(self.sim.time + 0.5 * (self.sim.dt or 0.0))
+
+    def _vtk(self):
+        if self._vtk_series is None:
+            self._vtk_series = VtkSeries(self.out / "vtk")
         s = self.sim.state()
         a = s["active"]
-        d = self.out / "vtk"
-        d.mkdir(exist_ok=True)
-        pts = s["position"][a]
-        cells = [("vertex", np.arange(len(pts)).reshape(-1, 1))]
-        meshio.write_points_cells(
-            str(d / f"particles_{len(list(d.glob('*.vtu'))):05d}.vtu"), pts, cells,
-            point_data={"velocity": s["velocity"][a], "radius": s["radius"][a], "tag": s["tag"][a].astype(np.int32)})
+        self._vtk_series.write(self.sim.time, s["position"][a], {"velocity": s["velocity"][a], "radius": s["radius"][a],
+                                                                 "tag": s["tag"][a].astype(np.int32)})
 
     # ------------------------------------------------------------------ main
     def execute(self, resume: bool = False) -> dict:
@@ -637,7 +659,8 @@ class ExchangerRun:
         gif = None
         if self._recorder is not None and self._recorder.count > 0:
             gif = self.out / "flow.gif"
-            self._recorder.save_gif(gif, fps=10)
+            self._recorder.save_gif(gif, fps=GIF_FPS)
+            run_frames.drop_cache(self.out)
         ckpt = None
         try:
             ckpt = self.checkpoint()
@@ -688,6 +711,7 @@ class ExchangerRun:
                    "rng": self.rng.bit_generator.state,
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
                    "interval_mass": self._interval_mass,
+                   "frames": 0 if self._recorder is None else self._recorder.count,
                    "last_sample_t": None if self.last_sample is None else self.last_sample.t}
         last = {}
         if self.last_sample is not None:
@@ -732,6 +756,7 @@ class ExchangerRun:
         if h["fill_state"] is not None:
             self.fill_state = h["fill_state"]
         self.timings.update(h["timings"])
+        self._restore_outputs(h.get("frames"))
         csv_path = self.out / "timeseries.csv"
         if csv_path.exists():
             with csv_path.open() as fh:

@@ -9,6 +9,9 @@ and skin; ``forces_valid`` whether the saved forces belong to the saved state; `
 were built); ``x_<name>`` the caller's own arrays (``extra``).
 """
 
+import os
+import zipfile
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,8 +59,24 @@ def write(path, c: Checkpoint) -> None:
 
 
 def read(path, capacity: int) -> Checkpoint:
-    """Read a checkpoint written for a Simulation of ``capacity`` slots."""
-    d = np.load(path)
+    """Read a checkpoint written for a Simulation of ``capacity`` slots.
+
+    A missing, truncated or otherwise unreadable file raises a ConfigError naming it (a zip archive cut
+    short, e.g. by a full disk or a copy stopped midway, fails inside numpy with a BadZipFile, zlib or
+    EOF error)."""
+    if not os.path.exists(path):
+        raise ConfigError(f"checkpoint not found: {path}")
+    try:
+        with np.load(path) as d:
+            return _read(d, path, capacity)
+    except ConfigError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as e:
+        raise ConfigError(f"checkpoint {path} is damaged or truncated and cannot be read "
+                          f"({type(e).__name__}: {e})") from None
+
+
+def _read(d, path, capacity: int) -> Checkpoint:
     if d["p_pos"].shape[0] != capacity:
         raise ConfigError(f"checkpoint capacity {d['p_pos'].shape[0]} != Simulation capacity {capacity}")
     if "nb_j" in d or "ws_id" in d:

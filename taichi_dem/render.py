@@ -661,6 +661,13 @@ class FrameRecorder:
         """Drop the kept frames (the PNG numbering continues)."""
         self.frames.clear()
 
+    def restore(self, frames, count=None):
+        """Start from frames captured before (a resumed run): keep them for :meth:`save_gif` and number
+        the next PNG ``count`` (default: one past them)."""
+        if self.keep:
+            self.frames = [np.asarray(f, dtype=np.uint8) for f in frames]
+        self.count = len(frames) if count is None else int(count)
+
 
 def _pad_to_height(img, h):
     if img.shape[0] == h:

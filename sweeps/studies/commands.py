@@ -11,6 +11,7 @@ config's (``[model.particle_glass] friction = 0.5``); ``None`` means the default
   data_realisations)`` -> ``diagnosis.json/.md``
 * ``cmd_selftest(out, size, seed, cache, replicates, design_points, margin, pairs, strengths, controls,
   data_seed, candidates)`` -> ``selftest.json/.md`` (error rates of the diagnosis)
+* every command takes ``arch`` (None: the CPU), the backend of every virtual experiment it runs
 * ``cmd_experiment(name, params, out, size, seed)`` -> ``experiment.json``: ``params`` are ``k=v`` strings;
   a dotted key sets the model (``particle_glass.friction=0.5``, ``all.rolling_friction=0.03``) or a setup
   knob (``particles.size_spread=0.1``, ``apparatus.outlet_delta_mm=-1``), a plain key sets the experiment's
@@ -53,10 +54,11 @@ def _write(out: Path, stem: str, result: dict, md: str) -> None:
 
 
 def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", seed: int = 0,
-                 observables: list[str] | None = None) -> str:
+                 observables: list[str] | None = None, arch: str | None = None) -> str:
+    from sweeps.studies.experiments import with_arch
     from sweeps.studies.validate import validate, write_report
 
-    r = validate(_set(data, observables), load_model(model), size=size, seed=seed)
+    r = validate(_set(data, observables), load_model(model), size=size, seed=seed, experiments=with_arch(arch))
     write_report(r, out)
     worst = max(r["observables"].items(), key=lambda kv: abs(kv[1]["z"]))
     return (f"{r['set']}: χ²/n = {r['chi2_per_n']:.3g} over {r['n']} observables, worst {worst[0]} "
@@ -65,10 +67,12 @@ def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", se
 
 def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = None, budget: int = 20,
                   model: str | None = None, out: Path = Path("calibration"), size: str = "full",
-                  seed: int = 0) -> str:
+                  seed: int = 0, arch: str | None = None) -> str:
     from sweeps.studies.calibrate import calibrate, markdown
+    from sweeps.studies.experiments import with_arch
 
-    r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed)
+    r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed,
+                  experiments=with_arch(arch))
     _write(out, "calibration", r, markdown(r))
     vals = ", ".join(f"{p} = {v['value']:.4g} ± {v['err']:.2g}" for p, v in r["values"].items())
     return (f"{r['set']}: {vals}; χ² {r['chi2_before']:.3g} -> {r['chi2_after']:.3g}; {r['evaluations']} "
@@ -78,12 +82,13 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, observables: list[str] | None = None, cache: str | None = None,
                  replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
-                 data_realisations: float = 1.0) -> str:
+                 data_realisations: float = 1.0, arch: str | None = None) -> str:
     from sweeps.studies.diagnose import diagnose, markdown
+    from sweeps.studies.experiments import with_arch
 
     r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, cache=cache,
                  replicates=replicates, design_points=design_points, margin=margin, pairs=pairs,
-                 data_realisations=data_realisations)
+                 data_realisations=data_realisations, experiments=with_arch(arch))
     _write(out, "diagnosis", r, markdown(r))
     c = r["cause"]
     what = c["name"] or (f"ambiguous between {' and '.join(c['tied'])}" if c["status"] == "ambiguous" else c["status"])
@@ -93,14 +98,15 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
 def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 0, cache: str | None = None,
                  replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
                  strengths: tuple[float, ...] = (3.0, 6.0), controls: int = 2, data_seed: int = 10_000,
-                 candidates: list[str] | None = None) -> str:
+                 candidates: list[str] | None = None, arch: str | None = None) -> str:
     """The diagnosis' error rates on the mini-rig layout (:mod:`sweeps.studies.selftest`)."""
     from sweeps.studies import blindset
+    from sweeps.studies.experiments import with_arch
     from sweeps.studies.selftest import markdown, self_test
 
     r = self_test(blindset.layout(), blindset.MODEL, size=size, candidates=candidates, strengths=strengths,
                   controls=controls, seed=seed, data_seed=data_seed, cache=cache, replicates=replicates,
-                  design_points=design_points, margin=margin, pairs=pairs)
+                  design_points=design_points, margin=margin, pairs=pairs, experiments=with_arch(arch))
     _write(out, "selftest", r, markdown(r))
     right = sum(row["right"] for row in r["matrix"].values())
     return (f"self-test: {right} of {len(r['cases'])} sets right; 95 % interval covers {r['coverage']['covered']} of "
@@ -108,7 +114,7 @@ def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 
 
 
 def cmd_experiment(name: str, params: list[str] | None = None, out: Path = Path("experiment"), size: str = "full",
-                   seed: int = 0) -> str:
+                   seed: int = 0, arch: str | None = None) -> str:
     from sweeps.studies.calibrate import apply
     from sweeps.studies.experiments import EXPERIMENTS
     from sweeps.studies.validate import apply_knobs
@@ -125,7 +131,7 @@ def cmd_experiment(name: str, params: list[str] | None = None, out: Path = Path(
         (dotted if "." in k else setup)[k] = val
     model, knobs = apply({}, None, dotted)
     t0 = time.perf_counter()
-    res = EXPERIMENTS[name](model, apply_knobs(setup, knobs), size=size, seed=seed)
+    res = EXPERIMENTS[name](model, apply_knobs(setup, knobs), size=size, seed=seed, arch=arch or "cpu")
     r = {"experiment": name, "size": size, "seed": seed, "model": model, "setup": setup, "knobs": knobs,
          "result": res, "elapsed_s": time.perf_counter() - t0}
     Path(out).mkdir(parents=True, exist_ok=True)

@@ -1,6 +1,6 @@
 """Virtual experiments: DEM simulations that predict the observables of a measurement set.
 
-Every experiment has the signature ``run_<name>(model, setup, size="full", seed=0) -> dict[str, float]``:
+Every experiment has the signature ``run_<name>(model, setup, size="full", seed=0, arch="cpu") -> dict[str, float]``:
 
 * ``model``: contact parameters in the shape of :class:`sweeps.config.ModelConfig` (missing keys take its
   defaults)::
@@ -14,6 +14,8 @@ Every experiment has the signature ``run_<name>(model, setup, size="full", seed=
   (:data:`sweeps.studies.data.SETUP_KEYS`, units in the key suffix) and optionally ``observables``: the requests of
   :meth:`sweeps.studies.data.MeasurementSet.runs` (``{"name", "quantity", ...}``). Missing parameters take the seed
   study's values.
+* ``arch``: the Taichi backend of its Simulation (``cpu``, ``cuda``, ...; :func:`with_arch` binds it for a whole
+  validation, calibration or diagnosis).
 * ``size``: ``"full"`` (the real apparatus) or ``"small"`` (a reduced version for tests; each function says
   what it reduces and how that biases the result).
 * returns: observable name -> predicted value in SI (kg/s, m/s downward positive, kg/m3, rad, s). Without
@@ -140,7 +142,8 @@ def mu_r_from_rolling_time(t: float, length: float, theta: float, flange_angle: 
     return (math.sin(theta) - a * (1 + 0.4 / math.cos(beta) ** 2) / G) * math.cos(beta) / math.cos(theta)
 
 
-def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0,
+                arch: str = "cpu") -> dict[str, float]:
     """Time for one sphere released from rest to roll the length of an inclined angle-iron bar.
 
     Apparatus: an angle iron is a V of two plane walls (``flange_angle_deg``, 90°, opening upward) along x,
@@ -194,7 +197,7 @@ def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0) -> 
              Plane((0, 0, 0), (0, -math.sin(beta), math.cos(beta)), bar, name="flange_right")]
     runtime.reset()
     sim = Simulation(mats, inter, walls=walls, gravity=(G * math.sin(theta), 0.0, -G * math.cos(theta)),
-                     capacity=1, precision="f64", rolling_model=mc.rolling_model)
+                     capacity=1, precision="f64", arch=arch, rolling_model=mc.rolling_model)
     m = pc.density * 4 / 3 * math.pi * r**3
     pm = next(x for x in mats if x.name == "particle")
     wm = next(x for x in mats if x.name == bar)
@@ -238,7 +241,8 @@ def _lattice_in_cylinder(radius_free, z0, z1, spacing, rng, jitter):
     return pts[np.hypot(pts[:, 0], pts[:, 1]) <= radius_free]
 
 
-def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0,
+               arch: str = "cpu") -> dict[str, float]:
     """Bulk density of the particles poured into a cylindrical beaker (the seed study's bulk-density test).
 
     Procedure: a glass (``beaker_material``) cylindrical container (``Cylinder(inside=True)``) on a floor
@@ -284,7 +288,7 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
     walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
              Cylinder((0, 0, 0.5 * height), (0, 0, 1), rb, height, mat, name="beaker", inside=True)]
     runtime.reset()
-    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=len(pts), precision="f32",
+    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=len(pts), precision="f32", arch=arch,
                      rolling_model=mc.rolling_model, execution="serial" if len(pts) <= 3000 else "auto",
                      domain=((-rb - d, -rb - d, -d), (rb + d, rb + d, height + 2 * d)))
     vel = np.zeros_like(pts)
@@ -308,7 +312,8 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
 
 
 # ---------------------------------------------------------------------------------------------- repose
-def run_repose(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+def run_repose(model: dict, setup: dict, size: str = "full", seed: int = 0,
+               arch: str = "cpu") -> dict[str, float]:
     """Angle of repose of a pile poured centrally into a confined cylindrical pot.
 
     The seed study measured 15° "on a pile confined in a cylindrical pot (the spheres would not pile
@@ -352,7 +357,7 @@ def run_repose(model: dict, setup: dict, size: str = "full", seed: int = 0) -> d
              Cylinder((0, 0, 0.5 * height), (0, 0, 1), rp, height, mat, name="pot", inside=True)]
     runtime.reset()
     cap = n_total + 200
-    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=cap, precision="f32",
+    sim = Simulation(mats, inter, walls=walls, gravity=(0, 0, -G), capacity=cap, precision="f32", arch=arch,
                      rolling_model=mc.rolling_model, execution="serial" if cap <= 3000 else "auto",
                      domain=((-rp - d, -rp - d, -d), (rp + d, rp + d, height + 4 * d)))
     base = _lattice_in_cylinder(rp - 1.15 * r, 1.1 * r, base_h * 0.6 / 0.39, 1.1 * d, rng, 0.1 * d)
@@ -464,7 +469,8 @@ def window_stats(series, t_open: float, window_s) -> dict:
     return out
 
 
-def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -> dict[str, float]:
+def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
+                  arch: str = "cpu") -> dict[str, float]:
     """Steady discharge of the exchanger: mass flow, area velocities and retained particle count.
 
     A thin wrapper around :func:`sweeps.run.run_exchanger`: builds a RunConfig from ``model`` (the
@@ -508,7 +514,7 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
         out = Path(tmp.name)
     try:
         geom = "mini" if size == "small" else _geometry_arg(setup.get("geometry", "seed"), out)
-        run = {"geometry": geom, "seed": int(seed) + 1, "fill": "lattice",
+        run = {"geometry": geom, "seed": int(seed) + 1, "fill": "lattice", "arch": arch,
                "settle_s": float(setup.get("settle_s", 0.3 if size == "small" else 0.6)),
                "recycle": bool(setup.get("recycle", True)),
                "discharge_s": (min(1.0, float(setup.get("discharge_s", 1.0))) if size == "small"
@@ -578,3 +584,19 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0) -
 
 #: experiment name (as in measurement sets) -> function
 EXPERIMENTS = {"rolling": run_rolling, "repose": run_repose, "beaker": run_beaker, "discharge": run_discharge}
+
+
+def with_arch(arch: str | None, experiments=None) -> dict | None:
+    """The experiments (default :data:`EXPERIMENTS`) with their ``arch`` bound, for the ``experiments=``
+    argument of validate / calibrate / diagnose; ``None`` when neither is given (their own default: all
+    on the CPU)."""
+    import functools
+
+    from taichi_dem.errors import ConfigError
+    from taichi_dem.runtime import ARCHS
+
+    if arch is None:
+        return None if experiments is None else dict(experiments)
+    if arch not in ARCHS:  # before any run, not at the first Simulation
+        raise ConfigError(f"--arch must be one of {sorted(ARCHS)}, got {arch!r}")
+    return {k: functools.partial(fn, arch=arch) for k, fn in (experiments or EXPERIMENTS).items()}
