@@ -191,9 +191,24 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, 
         "kernel_ms": {k: round(v, 4) for k, v in phases.items()},
         "host": platform.node(),
         "cpu": platform.processor() or platform.machine(),
+        "gpu": _gpu_name() if runtime.actual_arch() == "cuda" else None,
+        # simulated seconds per wall-clock second of the timed steps
+        "real_time_factor": sim.dt * steps / timed if sim.dt else None,
     }
     res.update(extra)
     return res
+
+
+def _gpu_name() -> str | None:
+    """The CUDA card's name as nvidia-smi reports it (None where it cannot be asked)."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
+                             text=True, timeout=20, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.splitlines()[0] if out else None
 
 
 def write_json(results, path) -> None:
