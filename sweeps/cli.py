@@ -86,6 +86,7 @@ def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
     except SimulationError as e:
         typer.secho(f"run stopped: {e}", fg=typer.colors.RED, err=True)
         typer.echo(f"outputs written so far are in {out}")
+        _plot("plot_run", out)
         raise typer.Exit(1) from None
     _print_summary(s, out)
     _plot("plot_run", out)

@@ -5,8 +5,10 @@ import json
 
 import imageio.v3 as iio
 import pytest
+from PIL import Image
 from typer.testing import CliRunner
 
+from sweeps import plots
 from sweeps.cli import app
 
 runner = CliRunner()
@@ -57,6 +59,7 @@ def test_sweep_outlet_flow_grows_with_width_and_resumes(tmp_path):
     assert "needs >= 3 flowing widths" in res.output  # two widths: the fit says why it cannot fit
     for case in rows:
         assert (out / case / "flow.gif").exists()
+    assert Image.open(out / "sweep.png").size == plots.pixel_size("outlet")  # drawn at the end of the command
     again = invoke("sweep", "outlet", "--widths", "9,16", "-g", "mini", "--out", out, *SHORT)
     assert again.exit_code == 0 and again.output.count("finished before, skipped") == 2
 
@@ -115,6 +118,7 @@ def test_experiment_and_validate_commands(tmp_path):
     assert res.exit_code == 0, res.output
     report = json.loads((tmp_path / "v" / "validation.json").read_text())
     assert (tmp_path / "v" / "validation.md").exists()
+    assert Image.open(tmp_path / "v" / "validation.png").size == plots.pixel_size("validation")
     obs = report["observables"]["rolling_time"]
     assert obs["predicted"] < 0.5 * obs["measured"]  # the paper's mu_r = 0.001 rolls far too fast
     bad = invoke("validate", "no_such_set", "--out", tmp_path / "x")
