@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
+from sweeps.config import load_config
+from sweeps.run import load_geometry
 from sweeps.sensors import read_tracks
 from sweeps.studies.data import load_measurements
 from sweeps.studies.experiments import EXPERIMENTS, mu_r_from_rolling_time
@@ -151,10 +153,8 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     run_dir = Path(run_dir)
     mset = mset or load_measurements("seed_experiment")
     summary = json.loads((run_dir / "summary.json").read_text())
-    cfg_geom = summary["geometry"]["name"]
-    g = geo.load_exchanger(cfg_geom)
-    if abs(summary["geometry"]["outlet_width_mm"] - g.outlet_width * 1e3) > 1e-9:
-        g = g.with_outlet_width(summary["geometry"]["outlet_width_mm"] * 1e-3)
+    # the geometry the run was made with (a preset or a TOML path, with its outlet override)
+    g = load_geometry(load_config(run_dir / "config.toml"))
     if t_from is None:
         st = summary["steady"]
         t_from = st["start_s"] if st.get("detected") else summary["discharge"]["opened_at_s"]
