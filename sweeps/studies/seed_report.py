@@ -164,7 +164,7 @@ def plot_velocity_map(tracks: dict, field: dict, geometry_name: str, path: Path)
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
 
-    g = geo.load_exchanger(geometry_name)
+    g = geo.load_exchanger(geometry_name)  # a preset name or a TOML path
     fig, ax = plt.subplots(figsize=(4.6, 8.0))
     v = np.array(field["v_mm_s"], float)
     im = ax.imshow(v.T, origin="lower", extent=[0, g.width * 1e3, field["z0_mm"], field["z1_mm"]],
@@ -212,7 +212,14 @@ def measurement_set():
 
 
 #: the cases of the table: name -> run names under the asset folder (summary_<run>.json)
-CASES = {"tdem paper params": ["paper_s1"], "tdem calibrated": ["cal_s11", "cal_s12"]}
+CASES = {"tdem paper params": ["paper_s1"], "tdem calibrated": ["cal_s11", "cal_s12"],
+         "tdem calibrated, tube pairs 120 mm apart": ["spacing120"]}
+
+
+def _geometry_source(name: str, asset_dir: Path) -> str:
+    """A preset name as it is; a layout candidate's TOML from the asset folder, where the study keeps it."""
+    p = asset_dir / f"{name}.toml"
+    return str(p) if p.exists() else name
 
 
 def build(asset_dir, fig_dir, cases: dict | None = None) -> dict:
@@ -235,6 +242,7 @@ def build(asset_dir, fig_dir, cases: dict | None = None) -> dict:
             p = asset_dir / f"tracks_{r}.json"
             if p.exists():
                 t = json.loads(p.read_text())
-                figs.append(plot_velocity_map(t, t["field"], "seed", fig_dir / f"seed_study_velocity_map_{r}.png"))
+                figs.append(plot_velocity_map(t, t["field"], _geometry_source(t.get("geometry", "seed"), asset_dir),
+                                              fig_dir / f"seed_study_velocity_map_{r}.png"))
                 break
     return {"rows": rows, "table_md": md, "figures": [str(f) for f in figs]}

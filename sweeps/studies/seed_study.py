@@ -154,7 +154,8 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     mset = mset or load_measurements("seed_experiment")
     summary = json.loads((run_dir / "summary.json").read_text())
     # the geometry the run was made with (a preset or a TOML path, with its outlet override)
-    g = load_geometry(load_config(run_dir / "config.toml"))
+    cfg = load_config(run_dir / "config.toml")
+    g = load_geometry(cfg)
     if t_from is None:
         st = summary["steady"]
         t_from = st["start_s"] if st.get("detected") else summary["discharge"]["opened_at_s"]
@@ -167,7 +168,8 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     lag = max(1, int(round(lag_s / dt)))
     pool = displacement_pool(rec, lag=lag)
     window = float(times[-1] - times[0])
-    out = {"run": str(run_dir), "t_from_s": float(t_from), "window_s": window, "samples": int(len(times)),
+    out = {"run": str(run_dir), "geometry": Path(cfg.run.geometry).stem, "t_from_s": float(t_from),
+           "window_s": window, "samples": int(len(times)),
            "lag_s": lag * dt, "pool": len(pool), "gaps": {}}
     out["field"] = velocity_field(pool, g)
     box = summary["steady"].get("area_velocity_mm_s", {})
