@@ -25,6 +25,13 @@ GeomOpt = Annotated[str | None, typer.Option("--geometry", "-g", help="Geometry 
 DurOpt = Annotated[float | None, typer.Option("--duration", help="Discharge time to simulate [s].")]
 SettleOpt = Annotated[float | None, typer.Option("--settle", help="Fill/settle time before opening [s].")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+JobsOpt = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Runs side by side in a local process pool, "
+                                      "each on its share of the cores.")]
+SchedOpt = Annotated[str | None, typer.Option("--scheduler", help="Address of a Dask distributed scheduler "
+                                              "(tcp://host:8786): one run per task on its workers.")]
+StoreOpt = Annotated[Path | None, typer.Option("--store", help="Run store folder (default: the user's cache, "
+                                               "~/.cache/tdem/runs).")]
+NoStoreOpt = Annotated[bool, typer.Option("--no-store", help="Neither read nor write the run store.")]
 
 
 def _default_out(kind: str) -> Path:
@@ -128,10 +135,20 @@ def _floats(text: str, what: str) -> list[float]:
     return vals
 
 
-def _sweep(cases, out: Path, quiet: bool):
+def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None = None, store: Path | None = None,
+           no_store: bool = False):
     from sweeps.design import run_cases
+    from sweeps.executors import make_executor
+    from sweeps.store import open_store
 
-    rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
+    try:
+        rows = run_cases(cases, out, progress=not quiet, log=typer.echo,
+                         executor=make_executor(jobs, scheduler), store=open_store(False if no_store else store))
+    except ValueError as e:  # an unreachable scheduler
+        _fail(str(e))
+    except KeyboardInterrupt:
+        typer.secho(f"sweep interrupted: the finished runs are in {out / 'sweep.csv'} and the store", err=True)
+        raise typer.Exit(130) from None
     for r in rows:
         typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s")
     typer.echo(f"summary: {out / 'sweep.csv'}")
@@ -142,7 +159,8 @@ def _sweep(cases, out: Path, quiet: bool):
 def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet widths in mm, e.g. 6,8.8,12,16")],
                  config: ConfigOpt = None, geometry: GeomOpt = None, duration: DurOpt = None,
                  settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
-                 quiet: QuietOpt = False):
+                 quiet: QuietOpt = False, jobs: JobsOpt = 1, scheduler: SchedOpt = None, store: StoreOpt = None,
+                 no_store: NoStoreOpt = False):
     """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
     from sweeps.design import beverloo_report, outlet_cases
     from taichi_dem.errors import ConfigError
@@ -157,7 +175,7 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
             load_geometry(c.cfg)  # refuse bad widths before any run
     except (ConfigError, ValueError) as e:
         _fail(str(e))
-    rows = _sweep(cases, out, quiet)
+    rows = _sweep(cases, out, quiet, jobs, scheduler, store, no_store)
     fit = beverloo_report(rows, base)
     (out / "beverloo.json").write_text(json.dumps(fit, indent=2))
     if fit["ok"]:
@@ -172,7 +190,8 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
 @sweep_app.command("tubes")
 def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="Geometry presets, e.g. seed,inline")],
                 config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
-                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False):
+                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False, jobs: JobsOpt = 1,
+                scheduler: SchedOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Tube-arrangement sweep over geometry presets."""
     from sweeps.design import tube_cases
     from taichi_dem.errors import ConfigError
@@ -187,7 +206,7 @@ def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="
         base = _config(config, None, arch, seed, duration, settle)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         _fail(str(e))
-    _sweep(tube_cases(base, names), out, quiet)
+    _sweep(tube_cases(base, names), out, quiet, jobs, scheduler, store, no_store)
 
 
 @app.command()

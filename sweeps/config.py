@@ -142,6 +142,9 @@ class RunSection:
     dt: float | None = None
     jam_time_s: float = 1.0
     max_particles: int | None = None
+    # chunk count of the force accumulation (None: the CPU threads); fixing it makes the results
+    # independent of the threads a run gets (sweeps fix it, so every executor gives the same bits)
+    chunks: int | None = None
 
     def __post_init__(self):
         _check(self.fill in ("lattice", "pour"), f"run.fill must be 'lattice' or 'pour', got {self.fill!r}")
@@ -153,6 +156,7 @@ class RunSection:
             _check(getattr(self, k) >= 0, f"run.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
         _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")
+        _check(self.chunks is None or self.chunks >= 1, f"run.chunks must be >= 1, got {self.chunks}")
         _check(self.outlet_width_mm is None or self.outlet_width_mm > 0,
                f"run.outlet_width_mm must be > 0, got {self.outlet_width_mm}")
 

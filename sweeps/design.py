@@ -1,11 +1,14 @@
 """Sweeps: one run folder per case, one summary CSV with a row per case, resumable.
 
 A case whose folder already holds a ``summary.json`` with status ``ok`` or ``jammed`` is
-skipped (its row is read back), so an interrupted sweep resumes where it stopped.
+skipped (its row is read back), so an interrupted sweep resumes where it stopped; a case whose
+result is in the run store (:mod:`sweeps.store`) is copied from there. The runs go to an executor
+(:mod:`sweeps.executors`: serial, a local process pool or a Dask cluster).
 """
 
 import csv
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,8 +20,9 @@ COLUMNS = [
     "case", "geometry", "outlet_width_mm", "tubes", "status", "mass_flow_gps", "mass_flow_err_gps",
     "particles", "packing_fraction", "stagnant_fraction",
     *[f"v_{a}_{layer}_mm_s" for a in "abcd" for layer in ("wall", "bulk")],
-    "steady_start_s", "wall_time_s", "gif",
+    "steady_start_s", "wall_time_s", "gif", "message",
 ]
+FINISHED = ("ok", "jammed")  # statuses a case is done with (read back, stored); others run again
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,7 @@ def _row(case: Case, summary: dict, folder: Path) -> dict:
         "steady_start_s": st.get("start_s", np.nan),
         "wall_time_s": summary["timings_s"]["total"],
         "gif": str(folder / summary["outputs"]["gif"]) if summary["outputs"].get("gif") else "",
+        "message": summary.get("message", ""),
     }
     for a in "abcd":
         for layer in ("wall", "bulk"):
@@ -51,34 +56,169 @@ def _row(case: Case, summary: dict, folder: Path) -> dict:
     return row
 
 
-def run_cases(cases: list[Case], out_dir, progress: bool = False, log=print) -> list[dict]:
-    """Run every case (skipping finished ones) and write ``sweep.csv``; returns the rows."""
+def resolve(cfg: RunConfig) -> RunConfig:
+    """The config as a sweep runs it, so a case gives the same bits whichever executor runs it.
+
+    On the CPU, ``run.execution = "auto"`` picks by the threads a process has ("threads" on all cores of a
+    serial sweep, "serial" on a pool worker's one core), and the modes do not give the same bits; the chunk
+    count of the force sums follows the threads too. A sweep therefore runs each case single-threaded
+    (``execution = "serial"``, ``chunks = 1``) unless the config sets them, and gets its speed from running
+    cases side by side (``--jobs``, ``--scheduler``). The case's ``config.toml`` holds the resolved values, so
+    ``tdem run -c`` repeats it exactly. GPU runs are left as configured (atomic sums, order not fixed).
+    """
+    if cfg.run.arch != "cpu":
+        return cfg
+    execution = "serial" if cfg.run.execution == "auto" else cfg.run.execution
+    chunks = cfg.run.chunks or (1 if execution == "serial" else None)
+    if chunks is None:
+        from sweeps.executors import usable_cores
+
+        chunks = usable_cores()
+    return cfg.replace(run={"execution": execution, "chunks": chunks})
+
+
+def exchanger_job(cfg: RunConfig, out_dir: str | None = None, checkpoint: bool = False) -> dict:
+    """One exchanger run, as an executor job: ``{"summary": dict, "files": {name: bytes}}``.
+
+    ``out_dir`` None (a remote worker): the run goes to a temporary folder and its result files come back as
+    bytes (``checkpoint.npz`` too when ``checkpoint``). A run stopped by :class:`SimulationError` (NaN, escaped
+    particle, stuck barrier) returns the summary it wrote (status ``failed``, its message).
+    """
+    import tempfile
+
     from sweeps.run import run_exchanger
     from taichi_dem import runtime
     from taichi_dem.errors import SimulationError
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for case in cases:
-        folder = out / case.name
-        done = folder / "summary.json"
-        if done.exists():
-            summary = json.loads(done.read_text())
-            if summary.get("status") in ("ok", "jammed"):
-                log(f"[sweep] {case.name}: finished before, skipped")
-                rows.append(_row(case, summary, folder))
-                continue
-        log(f"[sweep] {case.name}: running")
+    tmp = tempfile.TemporaryDirectory(prefix="tdem_job_") if out_dir is None else None
+    folder = Path(tmp.name if tmp else out_dir)
+    try:
         runtime.reset()  # a new shape of arrays; earlier kernels go to the offline cache
         try:
-            summary = run_exchanger(case.cfg, folder, progress=progress)
+            summary = run_exchanger(cfg, folder)
         except SimulationError:
+            summary = json.loads((folder / "summary.json").read_text())
+        finally:
+            runtime.reset()
+        files = {}
+        if tmp is not None:
+            names = list(RESULT_FILES) + (["checkpoint.npz"] if checkpoint else [])
+            files = {n: (folder / n).read_bytes() for n in names if (folder / n).is_file()}
+        return {"summary": summary, "files": files}
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+#: files of a run kept in the store and sent back by remote workers (the checkpoint on request)
+RESULT_FILES = ("summary.json", "timeseries.csv", "config.toml", "flow.gif")
+
+
+def _finished(folder: Path) -> dict | None:
+    done = folder / "summary.json"
+    if done.exists():
+        try:
             summary = json.loads(done.read_text())
-        rows.append(_row(case, summary, folder))
-        _write_csv(out / "sweep.csv", rows)
-    _write_csv(out / "sweep.csv", rows)
-    return rows
+        except ValueError:
+            return None
+        if summary.get("status") in FINISHED:
+            return summary
+    return None
+
+
+def _failed_row(case: Case, status: str, message: str, wall_s: float) -> dict:
+    from sweeps.run import load_geometry
+
+    try:
+        g = load_geometry(case.cfg)
+        geom = {"geometry": g.name, "outlet_width_mm": g.outlet_width * 1e3, "tubes": len(g.tubes)}
+    except (ValueError, OSError):
+        geom = {"geometry": case.cfg.run.geometry, "outlet_width_mm": case.cfg.run.outlet_width_mm, "tubes": ""}
+    row = dict.fromkeys(COLUMNS, np.nan)
+    row.update(case=case.name, **geom, status=status, mass_flow_gps=0.0, wall_time_s=round(wall_s, 3), gif="",
+               message=message)
+    return row
+
+
+def run_cases(cases: list[Case], out_dir, progress: bool = False, log=print, executor=None, store=None,
+              checkpoint: bool = False) -> list[dict]:
+    """Run every case and write ``sweep.csv`` (a row per case, in case order); returns the rows.
+
+    A case whose folder holds a finished summary, or whose result is in ``store`` (a
+    :class:`sweeps.store.RunStore`, or None), is not run again. The rest go to ``executor``
+    (:mod:`sweeps.executors`; default serial); each result is written to its folder, the store and
+    ``sweep.csv`` as it arrives. A run that fails (crash, NaN, lost worker) is a row with its status and
+    message. ``checkpoint``: keep each run's checkpoint in the store too.
+    """
+    from sweeps.executors import Dask, Job, Serial, run_jobs
+    from sweeps.store import code_version, make_key, run_key_inputs
+
+    executor = executor or Serial()
+    remote = isinstance(executor, Dask)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = [Case(c.name, resolve(c.cfg)) for c in cases]
+    rows: dict[int, dict] = {}
+    keys: dict[int, str] = {}
+    jobs, index = [], []
+    for i, case in enumerate(cases):
+        folder = out / case.name
+        summary = _finished(folder)
+        if summary is not None:
+            log(f"[sweep] {case.name}: finished before, skipped")
+            rows[i] = _row(case, summary, folder)
+            continue
+        if store is not None:
+            keys[i] = make_key("exchanger", run_key_inputs(case.cfg))
+            hit = store.get(keys[i])
+            if hit is not None:
+                folder.mkdir(parents=True, exist_ok=True)
+                for f in RESULT_FILES:
+                    if (hit / f).is_file():
+                        shutil.copyfile(hit / f, folder / f)
+                log(f"[sweep] {case.name}: from the store ({hit})")
+                rows[i] = _row(case, json.loads((hit / "summary.json").read_text()), folder)
+                continue
+        jobs.append(Job(case.name, exchanger_job, {"cfg": case.cfg, "out_dir": None if remote else str(folder),
+                                                   "checkpoint": checkpoint}))
+        index.append(i)
+    _write_csv(out / "sweep.csv", [rows[k] for k in sorted(rows)])
+    interrupted = []
+
+    def done(j: int, o) -> None:
+        i = index[j]
+        case, folder = cases[i], out / cases[i].name
+        if not o.ok:
+            rows[i] = _failed_row(case, "lost" if o.lost else "failed", o.error, o.wall_s)
+        elif o.code != code_version():
+            rows[i] = _failed_row(case, "failed", f"the worker runs other code ({o.code}) than this "
+                                  f"process ({code_version()})", o.wall_s)
+        else:
+            summary = o.value["summary"]
+            folder.mkdir(parents=True, exist_ok=True)
+            for name, data in o.value["files"].items():
+                (folder / name).write_bytes(data)
+            rows[i] = _row(case, summary, folder)
+            if store is not None and summary["status"] in FINISHED:
+                names = list(RESULT_FILES) + (["checkpoint.npz"] if checkpoint else [])
+                store.put(keys[i], files={n: folder / n for n in names if (folder / n).is_file()},
+                          inputs={"case": case.name})
+            if summary["status"] == "interrupted":
+                interrupted.append(case.name)
+        _write_csv(out / "sweep.csv", [rows[k] for k in sorted(rows)])
+        if interrupted:
+            raise KeyboardInterrupt
+
+    def line(j, o):
+        r = rows[index[j]]
+        msg = f" ({r['message']})" if r.get("message") else ""
+        return f"[sweep] {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} g/s, {o.wall_s:.0f} s{msg}"
+
+    if jobs:
+        run_jobs(jobs, executor, done, progress=progress, title="sweep", line=line, log=log)
+    rows_all = [rows[k] for k in sorted(rows)]
+    _write_csv(out / "sweep.csv", rows_all)
+    return rows_all
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

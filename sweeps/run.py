@@ -152,7 +152,8 @@ class ExchangerRun:
         self.capacity = cfg.run.max_particles or self._estimate_capacity()
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
-                              domain=self.domain, check_interval=200, execution=cfg.run.execution)
+                              domain=self.domain, check_interval=200, execution=cfg.run.execution,
+                              chunks=cfg.run.chunks)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
         self.bookkeeping = RunState()
         self.bookkeeping.t_insert = np.zeros(self.capacity)

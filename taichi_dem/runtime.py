@@ -15,6 +15,17 @@ ARCHS = {"cpu": "cpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal", "gp
 PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
 
 _current: tuple | None = None
+_default_threads: int | None = None  # CPU threads when ensure() is given none (set_cpu_threads)
+
+
+def set_cpu_threads(threads: int | None) -> None:
+    """CPU threads for this process's runtime when :func:`ensure` is given none (None: all cores).
+
+    A worker of a process pool that runs several tdem processes on one machine calls this with its
+    share of the cores before its first run; takes effect at the next (re-)initialisation.
+    """
+    global _default_threads
+    _default_threads = None if threads is None else max(1, int(threads))
 
 
 def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None) -> None:
@@ -31,6 +42,7 @@ def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None
         CPU threads (None: Taichi's default, all cores). Re-initialises when it changes.
     """
     global _current
+    threads = threads if threads is not None else _default_threads
     if arch not in ARCHS:
         raise ConfigError(f"arch must be one of {sorted(ARCHS)}, got {arch!r}")
     if precision not in PRECISIONS:

@@ -30,13 +30,15 @@ def _on_cpu() -> bool:
     return runtime.actual_arch() in ("x64", "arm64")
 
 
-def choose_execution(execution: str, accumulate: str, capacity: int, threads: int) -> tuple[str, str]:
+def choose_execution(execution: str, accumulate: str, capacity: int, threads: int,
+                     chunks: int | None = None) -> tuple[str, str]:
     """The (execution, accumulate) modes to run with, ``"auto"`` resolved; refuses what cannot run.
 
     ``auto`` execution: serial on the CPU up to ``SERIAL_CAPACITY`` particles of capacity or with one
     thread; else ``threads`` on the CPU when there are at least as many usable cores as threads,
     ``accumulate`` is not "atomic" and a probe sees the workers run at once (the probe pins the
-    workers one per core: :func:`taichi_dem.runtime.workers_run_together`); else ``parallel``.
+    workers one per core: :func:`taichi_dem.runtime.workers_run_together`) and a fixed ``chunks`` is a
+    multiple of the threads (each worker takes whole chunks); else ``parallel``.
     ``auto`` accumulation: one accumulator per chunk on the CPU, atomic adds on a GPU.
     """
     if execution not in EXECUTIONS:
@@ -45,7 +47,7 @@ def choose_execution(execution: str, accumulate: str, capacity: int, threads: in
         if _on_cpu() and (capacity <= SERIAL_CAPACITY or threads < 2):
             execution = "serial"
         elif (_on_cpu() and accumulate != "atomic" and threads <= runtime.usable_cores()
-              and runtime.workers_run_together(threads)):
+              and (chunks is None or chunks % threads == 0) and runtime.workers_run_together(threads)):
             execution = "threads"
         else:
             execution = "parallel"
@@ -55,6 +57,9 @@ def choose_execution(execution: str, accumulate: str, capacity: int, threads: in
         if not 2 <= threads <= runtime.usable_cores():
             raise ConfigError(f"execution='threads' needs 2 <= threads <= {runtime.usable_cores()} usable cores "
                               f"(spinning workers must not share a core), got threads={threads}")
+        if chunks is not None and chunks % threads:
+            raise ConfigError(f"execution='threads' needs chunks a multiple of the threads ({threads}), "
+                              f"got chunks={chunks}")
         if not runtime.workers_run_together(threads):
             raise ConfigError(f"execution='threads': the {threads} CPU workers did not run at the same time "
                               f"(probe); use 'serial' or 'parallel'")

@@ -91,6 +91,10 @@ class Simulation:
         accumulator per chunk of particles, a chunk per thread, no atomics; the bits depend on
         the chunk count (the threads) only, not on the execution mode. "atomic" (the GPU
         default): one accumulator, atomic adds, summation order left to the hardware.
+    chunks : int or None
+        Chunk count of "chunks" accumulation (None: the threads). Fixing it makes the bits independent
+        of the thread count: a run on one thread and on two gives the same states. "threads"
+        execution needs a multiple of the threads ("auto" then runs "serial" or "parallel").
     """
 
     def __init__(
@@ -112,6 +116,7 @@ class Simulation:
         execution: str = "auto",
         threads: int | None = None,
         accumulate: str = "auto",
+        chunks: int | None = None,
     ):
         runtime.ensure(arch, precision, threads)
         self.arch, self.precision = arch, precision
@@ -129,13 +134,15 @@ class Simulation:
             raise ConfigError(f"check_interval must be >= 1, got {check_interval}")
         self.check_interval = int(check_interval)
         n_threads = int(threads or runtime.pool_threads())
-        self.execution, self.accumulate = choose_execution(execution, accumulate, capacity, n_threads)
+        if chunks is not None and not chunks >= 1:
+            raise ConfigError(f"chunks must be >= 1, got {chunks}")
+        self.execution, self.accumulate = choose_execution(execution, accumulate, capacity, n_threads, chunks)
         self.serial = self.execution == "serial"
         self.n_threads = n_threads if self.execution == "threads" else 1
         self.atomic = self.accumulate == "atomic"
         # "chunks": one accumulator per thread's chunk of particles, so the summation order depends
         # on the chunk count only and every execution mode gives the same bits for the same count
-        self.chunks = 1 if self.atomic else n_threads
+        self.chunks = 1 if self.atomic else int(chunks or n_threads)
         self.domain = None
         if domain is not None:
             lo, hi = (np.asarray(domain[0], float), np.asarray(domain[1], float))

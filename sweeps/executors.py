@@ -1,0 +1,300 @@
+"""Executors: one way to run a list of independent jobs, on three backends.
+
+* :class:`Serial`: one after the other in this process.
+* :class:`Pool`: a local pool of ``jobs`` worker processes (spawned, so each has its own Taichi runtime), each
+  on its share of the cores (Taichi ``cpu_max_num_threads`` = usable cores // jobs).
+* :class:`Dask`: an existing ``distributed`` cluster at ``address``, one job per task. A worker runs one tdem
+  job at a time (Taichi has one runtime per process) on as many CPU threads as the worker has (``--nthreads``).
+
+A job is a module-level function and its keyword arguments (:class:`Job`). Whatever happens to it comes back
+as an :class:`Outcome`, in job order, and is handed to ``on_done`` the moment it finishes, so a caller can keep
+each result before the next one arrives:
+
+* the function returned: ``ok``;
+* it raised: not ok, ``error`` holds the exception (not retried: the same inputs fail the same way);
+* its worker process died (killed, out of memory, a crash in native code): it is run again on a fresh worker,
+  at most ``retries`` times; after that ``lost``. The pool starts a new pool when one breaks; Dask reschedules
+  the tasks of a lost worker itself (``distributed.scheduler.allowed-failures``) and ``retries`` covers the rest.
+
+A job must not depend on which backend runs it: the exchanger jobs of :mod:`sweeps.design` fix the chunk count of
+the force sums in their configs (``run.chunks``), so one thread or two give the same bits.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+DEFAULT_RETRIES = 2
+
+
+@dataclass(frozen=True)
+class Job:
+    """``fn(**kwargs)`` under a name (the sweep case); ``fn`` must be importable by name in a worker."""
+
+    name: str
+    fn: Callable[..., Any]
+    kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class Outcome:
+    """What became of a job. ``value`` is the function's return value when ``ok``."""
+
+    name: str
+    ok: bool
+    value: Any = None
+    error: str = ""
+    lost: bool = False
+    attempts: int = 1
+    wall_s: float = 0.0
+    worker: str = ""
+    code: dict | None = None
+
+    @property
+    def status(self) -> str:
+        return "done" if self.ok else ("lost" if self.lost else "error")
+
+
+def usable_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+_one_at_a_time = threading.Lock()  # one Taichi runtime per process: jobs of one process never overlap
+
+
+def call(job: Job, threads: int | None = None) -> Outcome:
+    """Run one job here: set this process's CPU threads, catch what it raises (KeyboardInterrupt excepted)."""
+    from sweeps.store import code_version
+    from taichi_dem import runtime
+
+    with _one_at_a_time:
+        if threads is not None:
+            runtime.set_cpu_threads(threads)
+        t0 = time.perf_counter()
+        where = f"{os.uname().nodename}:{os.getpid()}"
+        try:
+            value = job.fn(**job.kwargs)
+        except Exception as e:  # noqa: BLE001  (a failed run is a result)
+            tb = traceback.extract_tb(e.__traceback__)
+            at = f" (at {tb[-1].filename}:{tb[-1].lineno})" if tb else ""
+            return Outcome(job.name, False, error=f"{type(e).__name__}: {e}{at}", wall_s=time.perf_counter() - t0,
+                           worker=where, code=code_version())
+        return Outcome(job.name, True, value, wall_s=time.perf_counter() - t0, worker=where, code=code_version())
+
+
+OnDone = Callable[[int, Outcome], None]
+
+
+class Executor:
+    """Runs jobs; :meth:`run` returns their outcomes in job order and calls ``on_done(index, outcome)`` as
+    each finishes (in the caller's thread)."""
+
+    name = "executor"
+    workers = 1
+
+    def run(self, jobs: Sequence[Job], on_done: OnDone | None = None) -> list[Outcome]:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return self.name
+
+
+class Serial(Executor):
+    """One job after another in this process, on all its cores."""
+
+    name = "serial"
+
+    def run(self, jobs, on_done=None):
+        out = []
+        for i, job in enumerate(jobs):
+            o = call(job)
+            out.append(o)
+            if on_done:
+                on_done(i, o)
+        return out
+
+
+def _init_worker(threads: int) -> None:
+    from taichi_dem import runtime
+
+    runtime.set_cpu_threads(threads)
+
+
+class Pool(Executor):
+    """A local pool of ``jobs`` spawned worker processes, each on ``threads`` CPU threads.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes (>= 1).
+    threads : int or None
+        CPU threads per worker (None: usable cores // jobs, at least 1).
+    retries : int
+        Times a job whose worker died is run again.
+    """
+
+    name = "pool"
+
+    def __init__(self, jobs: int, threads: int | None = None, retries: int = DEFAULT_RETRIES):
+        if jobs < 1:
+            raise ValueError(f"--jobs must be >= 1, got {jobs}")
+        self.workers = int(jobs)
+        self.threads = int(threads) if threads else max(1, usable_cores() // self.workers)
+        self.retries = int(retries)
+
+    def describe(self) -> str:
+        return f"pool of {self.workers} processes × {self.threads} threads"
+
+    def run(self, jobs, on_done=None):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        results: list[Outcome | None] = [None] * len(jobs)
+        attempts = dict.fromkeys(range(len(jobs)), 1)
+        pending = list(range(len(jobs)))
+        while pending:
+            broken: list[int] = []
+            ex = ProcessPoolExecutor(max_workers=min(self.workers, len(pending)), mp_context=mp.get_context("spawn"),
+                                     initializer=_init_worker, initargs=(self.threads,))
+            try:
+                futs = {ex.submit(call, jobs[i], self.threads): i for i in pending}
+                for f in as_completed(futs):
+                    i = futs[f]
+                    try:
+                        o = f.result()
+                    except BrokenProcessPool:
+                        broken.append(i)
+                        continue
+                    o.attempts = attempts[i]
+                    results[i] = o
+                    if on_done:
+                        on_done(i, o)
+            finally:
+                ex.shutdown(wait=True, cancel_futures=True)
+            pending = []
+            for i in sorted(broken):
+                # a dead worker takes every job of its pool down with it: each is run again, on a new pool
+                if attempts[i] > self.retries:
+                    results[i] = Outcome(jobs[i].name, False, error="lost: its worker process died "
+                                         f"{attempts[i]} times", lost=True, attempts=attempts[i])
+                    if on_done:
+                        on_done(i, results[i])
+                else:
+                    attempts[i] += 1
+                    pending.append(i)
+        return results
+
+
+class Dask(Executor):
+    """Jobs as tasks on a running ``distributed`` cluster (``address``: ``tcp://host:8786``, or a Client).
+
+    Each task runs :func:`call` on a worker, on the worker's ``nthreads`` CPU threads; the cluster must have
+    tdem (this code version) installed. ``retries``: reruns of a task whose worker was lost.
+    """
+
+    name = "dask"
+
+    def __init__(self, address, retries: int = DEFAULT_RETRIES, timeout_s: float = 30.0):
+        self.address = address
+        self.retries = int(retries)
+        self.timeout_s = timeout_s
+
+    def describe(self) -> str:
+        return f"dask cluster {self.address if isinstance(self.address, str) else 'client'}"
+
+    def _client(self):
+        from distributed import Client
+
+        if not isinstance(self.address, str):
+            return self.address, False
+        try:
+            return Client(self.address, timeout=self.timeout_s), True
+        except (OSError, TimeoutError) as e:
+            raise ValueError(f"--scheduler: no Dask scheduler reachable at {self.address!r} ({e})") from None
+
+    def run(self, jobs, on_done=None):
+        from distributed import as_completed
+
+        client, own = self._client()
+        try:
+            self.workers = max(1, len(client.scheduler_info().get("workers", {})))
+            futs = [client.submit(_dask_call, job, key=f"tdem-{i}-{job.name}-{os.getpid()}-{time.time_ns()}",
+                                  retries=self.retries, pure=False) for i, job in enumerate(jobs)]
+            index = {f.key: i for i, f in enumerate(futs)}
+            results: list[Outcome | None] = [None] * len(jobs)
+            for f in as_completed(futs):
+                i = index[f.key]
+                try:
+                    o = f.result()
+                except Exception as e:  # noqa: BLE001  (KilledWorker: lost more often than allowed; a comm error)
+                    o = Outcome(jobs[i].name, False, error=f"lost: {type(e).__name__}: {e}", lost=True)
+                results[i] = o
+                if on_done:
+                    on_done(i, o)
+                f.release()
+            return results
+        finally:
+            if own:
+                client.close()
+
+
+def _dask_call(job: Job) -> Outcome:
+    from distributed import get_worker
+
+    try:
+        threads = int(get_worker().state.nthreads)
+    except (ValueError, AttributeError):
+        threads = None
+    return call(job, threads)
+
+
+def make_executor(jobs: int = 1, scheduler: str | None = None, retries: int = DEFAULT_RETRIES) -> Executor:
+    """The executor of the ``--jobs`` / ``--scheduler`` options (``--scheduler`` wins)."""
+    if scheduler:
+        return Dask(scheduler, retries=retries)
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    return Pool(jobs, retries=retries) if jobs > 1 else Serial()
+
+
+def run_jobs(jobs: Sequence[Job], executor: Executor | None = None, on_done: OnDone | None = None,
+             progress: bool = False, title: str = "runs", line: Callable[[int, Outcome], str] | None = None,
+             log=None) -> list[Outcome]:
+    """Run ``jobs`` on ``executor`` (default serial) with one rich progress display over all of them.
+
+    ``line(i, outcome)`` is the text printed as each finishes (default: name, status, wall time); ``log`` prints
+    it when there is no display.
+    """
+    executor = executor or Serial()
+    line = line or (lambda i, o: f"{o.name}: {o.status}, {o.wall_s:.1f} s" + (f" ({o.error})" if o.error else ""))
+    if not progress:
+        def done(i, o):
+            if on_done:
+                on_done(i, o)
+            if log:
+                log(line(i, o))
+
+        return executor.run(jobs, done)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[failed]} failed"), TimeElapsedColumn()) as bar:
+        task = bar.add_task(f"{title} ({executor.describe()})", total=len(jobs), failed=0)
+        failed = 0
+
+        def done(i, o):
+            nonlocal failed
+            if on_done:
+                on_done(i, o)
+            failed += not o.ok
+            bar.console.print(line(i, o))
+            bar.update(task, advance=1, failed=failed)
+
+        return executor.run(jobs, done)
