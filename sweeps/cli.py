@@ -265,6 +265,12 @@ def _names(text: str | None) -> list[str] | None:
     return [t.strip() for t in text.split(",") if t.strip()] if text else None
 
 
+def _run_store(store: Path | None, no_store: bool):
+    from sweeps.store import open_store
+
+    return open_store(False if no_store else store)
+
+
 def _data_command(fn, out: Path, **kw):
     try:
         typer.echo(fn(out=out, **kw))
@@ -276,24 +282,26 @@ def _data_command(fn, out: Path, **kw):
 @app.command()
 def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML path or name in assets/data)")],
              model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
-             seed: SeedOpt = None):
+             seed: SeedOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
     from sweeps.studies.commands import cmd_validate
 
     _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
-                  seed=seed or 0, observables=_names(observables))
+                  seed=seed or 0, observables=_names(observables), store=_run_store(store, no_store))
 
 
 @app.command()
 def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
               params: Annotated[str, typer.Option("--params", help="Parameters to fit, e.g. all.rolling_friction")],
               observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
-              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
+              store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Fit model parameters to measured observables (derivative-free, within a run budget)."""
     from sweeps.studies.commands import cmd_calibrate
 
     _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
-                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
+                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0,
+                  store=_run_store(store, no_store))
 
 
 @app.command()
@@ -313,20 +321,23 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
                  "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
              controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
              strength: Annotated[list[float] | None, typer.Option(
-                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None):
+                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
+             store: StoreOpt = None, no_store: NoStoreOpt = False):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
 
     if self_test:
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
-                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)))
+                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)),
+                      store=_run_store(store, no_store))
         return
     if data is None:
         _fail("diagnose needs a measurement set (or --self-test)")
     _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
                   seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
-                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations)
+                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
+                  store=_run_store(store, no_store))
 
 
 @app.command()

@@ -78,7 +78,7 @@ def _thread_ids() -> set[int]:
 
 def pool_threads() -> int:
     """Threads of Taichi's CPU pool: the ``threads`` given to :func:`ensure`, else all cores."""
-    return (_current[2] if _current and _current[2] else None) or os.cpu_count() or 1
+    return (_current[2] if _current and _current[2] else None) or _default_threads or os.cpu_count() or 1
 
 
 def usable_cores() -> int:

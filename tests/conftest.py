@@ -8,6 +8,16 @@ import numpy as np
 import pytest
 
 
+@pytest.fixture(autouse=True, scope="session")
+def private_run_store(tmp_path_factory):
+    """The default run store (the user's cache) points into the session's temporary folder: tests neither
+    read results stored by earlier sessions nor leave any behind."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("XDG_CACHE_HOME", str(tmp_path_factory.mktemp("cache")))
+    yield
+    mp.undo()
+
+
 @pytest.fixture(autouse=True)
 def fresh_taichi():
     from taichi_dem import runtime

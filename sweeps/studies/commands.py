@@ -11,6 +11,7 @@ config's (``[model.particle_glass] friction = 0.5``); ``None`` means the default
   data_realisations)`` -> ``diagnosis.json/.md``
 * ``cmd_selftest(out, size, seed, cache, replicates, design_points, margin, pairs, strengths, controls,
   data_seed, candidates)`` -> ``selftest.json/.md`` (error rates of the diagnosis)
+* ``store``: a :class:`sweeps.store.RunStore` (or None) the evaluations are looked up in and stored to
 * ``cmd_experiment(name, params, out, size, seed)`` -> ``experiment.json``: ``params`` are ``k=v`` strings;
   a dotted key sets the model (``particle_glass.friction=0.5``, ``all.rolling_friction=0.03``) or a setup
   knob (``particles.size_spread=0.1``, ``apparatus.outlet_delta_mm=-1``), a plain key sets the experiment's
@@ -52,11 +53,18 @@ def _write(out: Path, stem: str, result: dict, md: str) -> None:
     (out / f"{stem}.md").write_text(md)
 
 
+def _cache(cache, store):
+    """An evaluation cache (a folder of its own or in memory) backed by the run store ``store``."""
+    from sweeps.studies.validate import EvalCache
+
+    return EvalCache(cache, runs=store)
+
+
 def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", seed: int = 0,
-                 observables: list[str] | None = None) -> str:
+                 observables: list[str] | None = None, store=None) -> str:
     from sweeps.studies.validate import validate, write_report
 
-    r = validate(_set(data, observables), load_model(model), size=size, seed=seed)
+    r = validate(_set(data, observables), load_model(model), size=size, seed=seed, cache=_cache(None, store))
     write_report(r, out)
     worst = max(r["observables"].items(), key=lambda kv: abs(kv[1]["z"]))
     return (f"{r['set']}: χ²/n = {r['chi2_per_n']:.3g} over {r['n']} observables, worst {worst[0]} "
@@ -65,10 +73,11 @@ def cmd_validate(data: str, model: str | None, out: Path, size: str = "full", se
 
 def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = None, budget: int = 20,
                   model: str | None = None, out: Path = Path("calibration"), size: str = "full",
-                  seed: int = 0) -> str:
+                  seed: int = 0, store=None) -> str:
     from sweeps.studies.calibrate import calibrate, markdown
 
-    r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed)
+    r = calibrate(_set(data, None), params, observables, budget, load_model(model), size=size, seed=seed,
+                  cache=_cache(None, store))
     _write(out, "calibration", r, markdown(r))
     vals = ", ".join(f"{p} = {v['value']:.4g} ± {v['err']:.2g}" for p, v in r["values"].items())
     return (f"{r['set']}: {vals}; χ² {r['chi2_before']:.3g} -> {r['chi2_after']:.3g}; {r['evaluations']} "
@@ -78,10 +87,10 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, observables: list[str] | None = None, cache: str | None = None,
                  replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
-                 data_realisations: float = 1.0) -> str:
+                 data_realisations: float = 1.0, store=None) -> str:
     from sweeps.studies.diagnose import diagnose, markdown
 
-    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, cache=cache,
+    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, cache=_cache(cache, store),
                  replicates=replicates, design_points=design_points, margin=margin, pairs=pairs,
                  data_realisations=data_realisations)
     _write(out, "diagnosis", r, markdown(r))
@@ -93,13 +102,13 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
 def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 0, cache: str | None = None,
                  replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
                  strengths: tuple[float, ...] = (3.0, 6.0), controls: int = 2, data_seed: int = 10_000,
-                 candidates: list[str] | None = None) -> str:
+                 candidates: list[str] | None = None, store=None) -> str:
     """The diagnosis' error rates on the mini-rig layout (:mod:`sweeps.studies.selftest`)."""
     from sweeps.studies import blindset
     from sweeps.studies.selftest import markdown, self_test
 
     r = self_test(blindset.layout(), blindset.MODEL, size=size, candidates=candidates, strengths=strengths,
-                  controls=controls, seed=seed, data_seed=data_seed, cache=cache, replicates=replicates,
+                  controls=controls, seed=seed, data_seed=data_seed, cache=_cache(cache, store), replicates=replicates,
                   design_points=design_points, margin=margin, pairs=pairs)
     _write(out, "selftest", r, markdown(r))
     right = sum(row["right"] for row in r["matrix"].values())

@@ -74,12 +74,18 @@ class EvalCache:
     store : dict, str, Path or None
         A dict to share (mutated in place), a directory (``evaluations.json`` in it is read now and rewritten
         after each new evaluation) or None (a private dict).
+    runs : sweeps.store.RunStore or None
+        The run store shared with the sweeps: an evaluation not in ``store`` is looked up there (keyed by the
+        evaluation's key, the CPU threads it runs on, which fix the summation order, and the code version)
+        and each new one is stored there as it finishes.
     """
 
-    def __init__(self, store=None):
+    def __init__(self, store=None, runs=None):
         self.path = None
+        self.runs = runs
         if isinstance(store, EvalCache):
             self.data, self.path = store.data, store.path
+            self.runs = runs if runs is not None else store.runs
         elif isinstance(store, dict):
             self.data = store
         elif store is None:
@@ -102,9 +108,22 @@ class EvalCache:
         if k in self.data:
             self.hits += 1
             return self.data[k]
+        skey = None
+        if self.runs is not None:
+            from sweeps.store import make_key
+            from taichi_dem import runtime
+
+            skey = make_key("experiment", {"evaluation": json.loads(k), "cpu_threads": runtime.pool_threads()})
+            out = self.runs.get_json(skey)
+            if out is not None:
+                self.hits += 1
+                self.data[k] = out
+                return out
         self.misses += 1
         out = {n: float(v) for n, v in experiments[experiment](copy.deepcopy(model), copy.deepcopy(setup),
                                                                  size=size, seed=seed).items()}
+        if skey is not None:
+            self.runs.put_json(skey, out, inputs={"experiment": experiment, "size": size, "seed": int(seed)})
         self.data[k] = out
         if self.path is not None:
             tmp = self.path.with_suffix(".tmp")
