@@ -180,7 +180,7 @@ def run_cases(cases: list[Case], out_dir, progress: bool = False, log=print, exe
                 rows[i] = _row(case, json.loads((hit / "summary.json").read_text()), folder)
                 continue
         jobs.append(Job(case.name, exchanger_job, {"cfg": case.cfg, "out_dir": None if remote else str(folder),
-                                                   "checkpoint": checkpoint}))
+                                                   "checkpoint": checkpoint}, code=code_version()))
         index.append(i)
     _write_csv(out / "sweep.csv", [rows[k] for k in sorted(rows)])
     interrupted = []

@@ -35,11 +35,15 @@ DEFAULT_RETRIES = 2
 
 @dataclass(frozen=True)
 class Job:
-    """``fn(**kwargs)`` under a name (the sweep case); ``fn`` must be importable by name in a worker."""
+    """``fn(**kwargs)`` under a name (the sweep case); ``fn`` must be importable by name in a worker.
+
+    ``code``: the :func:`sweeps.store.code_version` the job's key was made with; a worker running other code
+    refuses the job (its result would be stored under a key that does not describe it)."""
 
     name: str
     fn: Callable[..., Any]
     kwargs: dict = field(default_factory=dict)
+    code: dict | None = None
 
 
 @dataclass
@@ -78,6 +82,9 @@ def call(job: Job, threads: int | None = None) -> Outcome:
             runtime.set_cpu_threads(threads)
         t0 = time.perf_counter()
         where = f"{os.uname().nodename}:{os.getpid()}"
+        if job.code is not None and job.code != code_version():
+            return Outcome(job.name, False, error=f"the worker {where} runs other code ({code_version()}) than the "
+                           f"job was made for ({job.code})", worker=where, code=code_version())
         try:
             value = job.fn(**job.kwargs)
         except Exception as e:  # noqa: BLE001  (a failed run is a result)
@@ -201,7 +208,7 @@ class Dask(Executor):
 
     name = "dask"
 
-    def __init__(self, address, retries: int = DEFAULT_RETRIES, timeout_s: float = 30.0):
+    def __init__(self, address, retries: int = DEFAULT_RETRIES, timeout_s: float = 10.0):
         self.address = address
         self.retries = int(retries)
         self.timeout_s = timeout_s

@@ -1,6 +1,6 @@
 """Executors: serial, a local process pool and a Dask LocalCluster give the same sweep; failures are results.
 
-The sweeps run on a 40 x 12 x 70 mm rig without tubes (~450 particles), 0.1 s settling and 0.15 s of discharge:
+The sweeps run on a 40 x 12 x 70 mm rig without tubes (~450 particles), 0.1 s settling and 0.1 s of discharge:
 too short for a steady window, long enough that any difference in the bits shows in the discharged mass and
 the time series, which are compared exactly.
 """
@@ -40,7 +40,7 @@ def rig(tmp_path_factory) -> Path:
 
 
 def _cases(rig):
-    cfg = load_config(overrides={"run": {"geometry": str(rig), "settle_s": 0.1, "discharge_s": 0.15},
+    cfg = load_config(overrides={"run": {"geometry": str(rig), "settle_s": 0.1, "discharge_s": 0.1},
                                  "output": {"frame_interval_s": 0.0}})
     return outlet_cases(cfg, WIDTHS)
 
