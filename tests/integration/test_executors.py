@@ -29,7 +29,7 @@ outlet_width_mm = 12.0
 particle_diameter_mm = 4.0
 """
 #: what differs between two runs of one sweep whatever executes it: the wall clock and the output folder
-VARYING = ("wall_time_s", "gif")
+VARYING = ("wall_time_s", "gif")  # columns of sweep.csv and timeseries.csv
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,11 @@ def _cases(rig):
 def _table(out: Path) -> dict:
     with (out / "sweep.csv").open() as fh:
         rows = {r["case"]: {k: v for k, v in r.items() if k not in VARYING} for r in csv.DictReader(fh)}
-    series = {c: (out / c / "timeseries.csv").read_text() for c in rows}
+    series = {}
+    for c in rows:
+        with (out / c / "timeseries.csv").open() as fh:
+            series[c] = [{k: v for k, v in r.items() if k not in VARYING} for r in csv.DictReader(fh)]
+    assert all(len(s) > 5 for s in series.values())
     return {"rows": rows, "series": series}
 
 
