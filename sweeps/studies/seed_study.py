@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 import geometry as geo
+from sweeps.config import load_config
+from sweeps.run import load_geometry
 from sweeps.sensors import read_tracks
 from sweeps.studies.data import load_measurements
 from sweeps.studies.experiments import EXPERIMENTS, mu_r_from_rolling_time
@@ -151,10 +153,9 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     run_dir = Path(run_dir)
     mset = mset or load_measurements("seed_experiment")
     summary = json.loads((run_dir / "summary.json").read_text())
-    cfg_geom = summary["geometry"]["name"]
-    g = geo.load_exchanger(cfg_geom)
-    if abs(summary["geometry"]["outlet_width_mm"] - g.outlet_width * 1e3) > 1e-9:
-        g = g.with_outlet_width(summary["geometry"]["outlet_width_mm"] * 1e-3)
+    # the geometry the run was made with (a preset or a TOML path, with its outlet override)
+    cfg = load_config(run_dir / "config.toml")
+    g = load_geometry(cfg)
     if t_from is None:
         st = summary["steady"]
         t_from = st["start_s"] if st.get("detected") else summary["discharge"]["opened_at_s"]
@@ -167,7 +168,8 @@ def run_tracks(run_dir, mset=None, lag_s: float = 0.1, n_tracks: int = 400, seed
     lag = max(1, int(round(lag_s / dt)))
     pool = displacement_pool(rec, lag=lag)
     window = float(times[-1] - times[0])
-    out = {"run": str(run_dir), "t_from_s": float(t_from), "window_s": window, "samples": int(len(times)),
+    out = {"run": str(run_dir), "geometry": Path(cfg.run.geometry).stem, "t_from_s": float(t_from),
+           "window_s": window, "samples": int(len(times)),
            "lag_s": lag * dt, "pool": len(pool), "gaps": {}}
     out["field"] = velocity_field(pool, g)
     box = summary["steady"].get("area_velocity_mm_s", {})
