@@ -40,8 +40,8 @@ def runs(monkeypatch):
 
 
 @pytest.mark.parametrize("args", [
-    ["demo"], ["run", "-g", "mini"], ["sweep", "outlet", "--widths", "9,12,16", "-g", "mini"],
-    ["sweep", "tubes", "--arrangement", "mini,mini_no_tubes"],
+    ["demo"], ["run", "-g", "mini"], ["sweep", "outlet", "--widths", "9,12,16", "-g", "mini", "--no-store"],
+    ["sweep", "tubes", "--arrangement", "mini,mini_no_tubes", "--no-store"],
 ])
 def test_run_and_sweep_commands_pass_arch(runs, tmp_path, args):
     res = invoke(*args, "--arch", "cuda", "--quiet", "--out", tmp_path / "o")
@@ -71,9 +71,9 @@ def experiment_archs(monkeypatch):
 
 
 @pytest.mark.parametrize("args", [
-    ["validate", "seed_experiment", "--observables", "rolling_time"],
+    ["validate", "seed_experiment", "--observables", "rolling_time", "--no-store"],
     ["calibrate", "seed_experiment", "--params", "all.rolling_friction", "--observables", "rolling_time",
-     "--budget", "3"],
+     "--budget", "3", "--no-store"],
     ["experiment", "rolling"],
 ])
 def test_study_commands_pass_arch_to_every_experiment(experiment_archs, tmp_path, args):
@@ -83,8 +83,8 @@ def test_study_commands_pass_arch_to_every_experiment(experiment_archs, tmp_path
 
 
 @pytest.mark.parametrize("target, args", [
-    ("sweeps.studies.diagnose.diagnose", ["diagnose", "seed_experiment"]),
-    ("sweeps.studies.selftest.self_test", ["diagnose", "--self-test"]),
+    ("sweeps.studies.diagnose.diagnose", ["diagnose", "seed_experiment", "--no-store"]),
+    ("sweeps.studies.selftest.self_test", ["diagnose", "--self-test", "--no-store"]),
 ])
 def test_diagnose_passes_arch_to_its_experiments(experiment_archs, monkeypatch, tmp_path, target, args):
     got = {}
@@ -117,7 +117,7 @@ def test_experiments_build_their_simulation_on_the_arch(monkeypatch, name):
 
 
 def test_unknown_arch_is_refused_before_any_run(experiment_archs, tmp_path):
-    res = invoke("validate", "seed_experiment", "--arch", "tpu", "--out", tmp_path / "o")
+    res = invoke("validate", "seed_experiment", "--arch", "tpu", "--no-store", "--out", tmp_path / "o")
     assert res.exit_code == 2 and "--arch" in res.output and not experiment_archs
 
 
