@@ -64,12 +64,12 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(f"outputs in {out}")
 
 
-def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
+def _run_one(cfg, out: Path, quiet: bool, resume: bool = False, runner=None) -> dict:
     from sweeps.run import run_exchanger  # noqa: I001
     from taichi_dem.errors import ConfigError, SimulationError
 
     try:
-        s = run_exchanger(cfg, out, progress=not quiet, resume=resume)
+        s = (runner or run_exchanger)(cfg, out, progress=not quiet, resume=resume)
     except (ConfigError, ValueError, FileNotFoundError) as e:  # GeometryError is a ValueError
         _fail(str(e))
     except SimulationError as e:
@@ -116,6 +116,51 @@ def run(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annota
     except ConfigError as e:
         _fail(str(e))
     _run_one(cfg, out, quiet)
+
+
+@app.command()
+def view(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annotated[float | None, typer.Option(
+         "--outlet-width", help="Outlet width [mm] (overrides the preset).")] = None,
+         duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
+         seed: SeedOpt = None, quiet: QuietOpt = False,
+         resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,
+         color: Annotated[str | None, typer.Option("--color", help="First colour mode: band, speed (key c "
+                                                   "cycles).")] = None,
+         height_px: Annotated[int, typer.Option("--height-px", min=120, help="Height of the views [px].")] = 480,
+         screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Write the last frame here (PNG).")
+                               ] = None,
+         hold: Annotated[bool, typer.Option("--hold/--no-hold", help="Keep the window open after the run.")] = True):
+    """The run of `tdem run` (same config, same outputs), drawn live in a window; keys: space pause,
+    n step, c colour, g gate, s screenshot, Esc quit (outputs kept, resumable)."""
+    from sweeps.view import display_problem, view_run
+    from taichi_dem.errors import ConfigError
+
+    problem = display_problem()
+    if problem:
+        typer.secho(f"tdem view: {problem}; `tdem run` with the same options runs it without a window",
+                    fg=typer.colors.RED, err=True)
+        raise typer.Exit(1)
+
+    def runner(cfg, out, progress, resume):
+        s = view_run(cfg, out, progress=progress, resume=resume, height_px=height_px, color_by=color,
+                     screenshot=screenshot, hold=hold)
+        v = s.get("view", {})
+        typer.echo(f"real-time factor {s['real_time_factor']} wall s per simulated s; the window drew "
+                   f"{v.get('frames', 0)} frames in {v.get('draw_s', 0):.1f} s "
+                   f"({100 * v.get('draw_fraction', 0):.1f} % of the run)")
+        return s
+
+    try:
+        if resume is not None:
+            if not (resume / "config.toml").exists():
+                _fail(f"--resume: no config.toml in {resume}")
+            cfg, out = _config(resume / "config.toml", duration=duration), resume
+        else:
+            cfg = _config(config, geometry, arch, seed, duration, settle, {"outlet_width_mm": outlet_width})
+            out = out or _default_out("view")
+    except ConfigError as e:
+        _fail(str(e))
+    _run_one(cfg, out, quiet, resume=resume is not None, runner=runner)
 
 
 def _floats(text: str, what: str) -> list[float]:

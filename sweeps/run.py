@@ -172,6 +172,10 @@ class ExchangerRun:
         self.message = ""
         self.last_sample: Sample | None = None  # the particles at the last sensor sample
         self._samplers: list = []
+        self._watchers: list = []
+        self._watch_requests: list[int] = []
+        self.watch_steps = 10  # steps between watcher calls inside a chunk (the watchers adapt it)
+        self.summary_extra: dict = {}  # sections watchers add to summary.json (e.g. "view")
         self._interval_mass = 0.0  # discharged since the last sample [kg]
         self._recorder = None
         self._csv = None
@@ -181,6 +185,48 @@ class ExchangerRun:
         with the particles present (and not recycled) over the whole sensor interval and their
         displacement velocities over it [m/s] (what the area velocities are measured from)."""
         self._samplers.append(fn)
+
+    def add_watcher(self, fn) -> None:
+        """Call ``fn(boundary)`` while the run advances: after each chunk's events (``boundary=True``:
+        a consistent state, where :meth:`set_outlet` and :meth:`stop` may be called) and every
+        :attr:`watch_steps` steps inside a chunk (``boundary=False``: read the state, change nothing).
+        The time spent in watchers is kept out of the phases' timings (``timings_s.watch_s``)."""
+        self._watchers.append(fn)
+
+    def request_watch_steps(self, steps: int) -> None:
+        """Ask for watcher calls every ``steps`` steps (from inside a watcher; the smallest request of a
+        round of calls wins)."""
+        self._watch_requests.append(max(1, int(steps)))
+
+    def _notify(self, boundary: bool) -> None:
+        t0 = _time.perf_counter()
+        self._watch_requests = []
+        for fn in self._watchers:
+            fn(boundary)
+        if self._watch_requests:
+            self.watch_steps = min(self._watch_requests)
+        self.timings["watch_s"] = self.timings.get("watch_s", 0.0) + _time.perf_counter() - t0
+
+    def stop(self, message: str) -> None:
+        """End the run at the next chunk boundary as an interruption (summary and checkpoint are
+        written; ``tdem run --resume`` continues it)."""
+        if self.status == "running":
+            self.status = "interrupted"
+            self.message = message
+
+    def set_outlet(self, open_: bool) -> None:
+        """Open or close the outlet gate during the discharge (the user's gate, e.g. from the live
+        window). While it is closed the mass flow is zero and the jam clock is held."""
+        if self.bookkeeping.phase != "discharge":
+            raise ConfigError("the outlet gate opens at the end of the fill (run.settle_s)")
+        if open_ and not self.outlet_open:
+            self.bookkeeping.last_discharge_t = self.sim.time  # the jam clock restarts at reopening
+        self.sim.set_gate("outlet", open_)
+
+    @property
+    def outlet_open(self) -> bool:
+        """Whether the outlet gate is open now (a checkpoint keeps it)."""
+        return self.sim.walls.is_open("outlet")
 
     # ------------------------------------------------------------------ filling
     def _estimate_capacity(self) -> int:
@@ -230,6 +276,8 @@ class ExchangerRun:
             while self.sim.time < t_end - 1e-12 and self.status == "running":
                 self._insert_top(10**9, velocity=-0.5)
                 self.advance(min(0.02, t_end - self.sim.time), "fill")
+        if self.status != "running":  # stopped while filling: keep the state as it is
+            return
         self.strike_off()
         self._top_up()
 
@@ -337,23 +385,23 @@ class ExchangerRun:
             dt = sim.dt
             t_next = min(t_end, self._next_event())
             steps = max(1, int(round((t_next - sim.time) / dt)))
-            t0 = _time.perf_counter()
-            sim.run(steps=steps)
-            self.timings[f"{phase}_s"] = self.timings.get(f"{phase}_s", 0.0) + _time.perf_counter() - t0
+            t0, w0 = _time.perf_counter(), self.timings.get("watch_s", 0.0)
+            while steps > 0:  # watchers see the run every watch_steps steps
+                k = min(steps, self.watch_steps) if self._watchers else steps
+                sim.run(steps=k)
+                steps -= k
+                if steps > 0:
+                    self._notify(False)
+            watched = self.timings.get("watch_s", 0.0) - w0
+            self.timings[f"{phase}_s"] = self.timings.get(f"{phase}_s", 0.0) + _time.perf_counter() - t0 - watched
             self._events()
-            if self._bar is not None:
-                self._bar.update(self._task, completed=self._elapsed(),
-                                 info=f"N={sim.particles.count():,}  Q={self._q_so_far():.1f} g/s")
-            if self.status == "jammed":
+            if self._watchers:
+                self._notify(True)
+            if self.status != "running":
                 return
 
-    _bar = None
-    _task = None
-
-    def _elapsed(self):
-        return self.sim.time
-
-    def _q_so_far(self):
+    def mean_mass_flow_gps(self) -> float:
+        """Mass discharged since the opening over the time since [g/s] (0 before the opening)."""
         if self.bookkeeping.t_open is None or self.sim.time <= self.bookkeeping.t_open:
             return 0.0
         return 1e3 * self.bookkeeping.discharged_mass / (self.sim.time - self.bookkeeping.t_open)
@@ -427,7 +475,7 @@ class ExchangerRun:
             st.pending += len(rec)
             self._interval_mass += float(rec["mass"].sum())
         book = self.bookkeeping
-        if (book.phase == "discharge" and book.t_open is not None
+        if (book.phase == "discharge" and book.t_open is not None and self.outlet_open
                 and self.sim.time - max(book.last_discharge_t, book.t_open) > self.cfg.run.jam_time_s):
             self.status = "jammed"
             self.message = (f"no particle left through the outlet for {self.cfg.run.jam_time_s} s "
@@ -478,7 +526,7 @@ class ExchangerRun:
         row = {
             "t_s": round(t, 9),
             "phase": self.bookkeeping.phase,
-            "gate_open": int(self.bookkeeping.t_open is not None),
+            "gate_open": int(self.outlet_open),
             "n_particles": int(a.sum()),
             "discharged_g": 1e3 * self.bookkeeping.discharged_mass,
             "mass_flow_gps": 1e3 * interval_mass / dt_s if self.bookkeeping.phase == "discharge" else 0.0,
@@ -500,7 +548,22 @@ class ExchangerRun:
         self._csv_file.flush()
 
     # ------------------------------------------------------------------ pictures & files
-    def _segments(self):
+    def frame_bounds(self):
+        """The box frames show [m]: the rig, with two particle radii below the slot and above the rim."""
+        return (0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max)
+
+    def frame_colors(self, color_by: str, tag, velocity):
+        """Particle colours of a frame, by dyed layer (``"band"``) or by speed on the fixed scale
+        (``"speed"``), and the colour bar that goes with them ``(vmin, vmax, label)`` or None."""
+        from taichi_dem import render
+
+        if color_by == "speed":
+            colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(velocity, axis=1), vmax=SPEED_SCALE_MM_S)
+            return colors, (0.0, SPEED_SCALE_MM_S, "speed [mm/s]")
+        return render.colors_by_band(tag), None
+
+    def wall_outlines(self):
+        """The walls as line segments: (front view, x–z), (side view, y–z) [m]."""
         g = self.g
         xl, xr = g.slot_edges
         top = g.height
@@ -515,23 +578,18 @@ class ExchangerRun:
         from taichi_dem import render
 
         if self._recorder is None:
-            lo, hi = ((0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max))
+            lo, hi = self.frame_bounds()
             hpx = self.cfg.output.frame_height_px
             front = render.Renderer((lo, hi), view="front", height_px=hpx)
             side = render.Renderer((lo, hi), view="side", height_px=hpx)
-            seg_f, seg_s = self._segments()
+            seg_f, seg_s = self.wall_outlines()
             frames_dir = self.out / "frames" if self.cfg.output.save_pngs else None
-            cbar = (0.0, SPEED_SCALE_MM_S, "speed [mm/s]") if self.cfg.output.color_by == "speed" else None
             self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
-                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir,
-                                                  colorbar=cbar)
+                                                  segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir)
         s = self.sim.state()
         a = s["active"]
-        if self.cfg.output.color_by == "speed":
-            colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(s["velocity"][a], axis=1), vmax=SPEED_SCALE_MM_S)
-        else:
-            colors = render.colors_by_band(s["tag"][a])
-        cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self._q_so_far():.1f} g/s"
+        colors, self._recorder.colorbar = self.frame_colors(self.cfg.output.color_by, s["tag"][a], s["velocity"][a])
+        cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self.mean_mass_flow_gps():.1f} g/s"
         self._recorder.capture(s["position"][a], s["radius"][a], colors, caption=cap)
 
     def _vtk(self):
@@ -559,20 +617,18 @@ class ExchangerRun:
             self._restore()
         else:
             (self.out / "config.toml").write_text(to_toml(self.cfg))
-        bar = None
+        self._t_sim_start = self.sim.time
+        panel = None
         if self.progress:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+            from sweeps.live import LivePanel
 
-            bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                           TextColumn("t = {task.completed:.2f}/{task.total:.2f} s"), TextColumn("{task.fields[info]}"),
-                           TimeRemainingColumn())
-            bar.start()
-            self._bar = bar
-            self._task = bar.add_task(self.g.name, total=self.cfg.run.settle_s + self.cfg.run.discharge_s, info="")
+            panel = LivePanel(self)
+            panel.start()
         try:
             if self.bookkeeping.phase == "fill":
                 self.fill(resumed=resume)
                 self.fill_state = self._bed_state()
+            if self.bookkeeping.phase == "fill" and self.status == "running":
                 self.open_outlet()
                 if self.cfg.output.checkpoint_interval_s > 0:
                     shutil.copyfile(self.checkpoint(), self.out / "fill.npz")
@@ -587,8 +643,8 @@ class ExchangerRun:
             self.status = "failed"
             self.message = str(e)
         finally:
-            if bar is not None:
-                bar.stop()
+            if panel is not None:
+                panel.stop()
             summary = self.finish()
         if self.status == "failed":
             raise SimulationError(self.message)
@@ -676,9 +732,21 @@ class ExchangerRun:
                         "checkpoint": ckpt.name if ckpt else None},
             "timings_s": {**{k: round(v, 3) for k, v in self.timings.items()},
                           "total": round(_time.perf_counter() - self._t_start, 3)},
+            "real_time_factor": self.real_time_factor(),
+            **self.summary_extra,
         }
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
         return summary
+
+    def real_time_factor(self) -> float | None:
+        """Wall seconds per simulated second of this execution (from its start, compilation and the
+        watchers included, time the user paused excluded: ``timings["paused_s"]``); None before any
+        time has been simulated."""
+        sim_s = self.sim.time - getattr(self, "_t_sim_start", 0.0)
+        if sim_s <= 0:
+            return None
+        wall = _time.perf_counter() - self._t_start - self.timings.get("paused_s", 0.0)
+        return round(wall / sim_s, 3)
 
     def _host_state(self) -> dict:
         st = self.bookkeeping
