@@ -16,7 +16,8 @@ build (amortised per step) as the run builds (serialised in serial runs); sensor
 per step at the default sensor interval); ``step_multi_ms``, a step of the run's own execution
 mode (serial or threads: 10 steps per launch). Contacts, bytes and pool size are read before
 these passes, which step the state on. Compile/warm-up is the wall time of the first step of a fresh
-Simulation, reported apart.
+Simulation, reported apart. The real-time factor is the timed window's wall seconds per simulated
+second (the engine's share of a run's; ``summary.json`` of a run gives the whole run's).
 """
 
 import json
@@ -178,6 +179,8 @@ def _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state, 
         "seconds": timed,
         "ms_per_step": 1e3 * timed / steps,
         "particle_steps_per_s": n_mean * steps / timed,
+        # wall seconds of the timed steps per simulated second (1: real time)
+        "real_time_factor": timed / (steps * sim.dt),
         **state,
         # all allocated bytes over the particles of the timed window (empty slots included)
         "bytes_per_particle": int(math.ceil(state["memory_bytes"] / max(1.0, n_mean))),

@@ -265,13 +265,13 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
                                              execution=execution))
     t = Table(title="tdem bench")
     for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
-                "threads", "mass flow g/s"):
+                "threads", "mass flow g/s", "wall s/sim s"):
         t.add_column(col, justify="right")
     for r in results:
         q = f"{r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f}" if "mass_flow_gps" in r else "-"
         t.add_row(r["case"], f"{r['particles']:,}", str(r["steps"]), f"{r['ms_per_step']:.2f}",
                   f"{r['particle_steps_per_s']:.3g}", f"{r['contacts_per_step']:,}", str(r["bytes_per_particle"]),
-                  f"{r['compile_warmup_s']:.1f}", str(r["threads"]), q)
+                  f"{r['compile_warmup_s']:.1f}", str(r["threads"]), q, f"{r['real_time_factor']:.3g}")
     Console().print(t)
     for r in results:
         typer.echo(f"{r['case']} ({r['particles']:,}): kernel ms " +

@@ -92,16 +92,20 @@ def panel_fields(run, meter: RateMeter) -> dict[str, str]:
         Ticked by the caller.
     """
     sim, book, cfg = run.sim, run.bookkeeping, run.cfg
-    total = cfg.run.settle_s + cfg.run.discharge_s
     t = sim.time
+    if book.t_open is None:  # the fill ends at settle_s plus the top-up rounds that level the bed
+        clock = f"{t:.3f} s of {cfg.run.settle_s:g} s fill"
+        left = max(0.0, cfg.run.settle_s - t) + cfg.run.discharge_s
+    else:
+        clock = f"{t:.3f} s, {t - book.t_open:.3f} of {cfg.run.discharge_s:g} s discharge"
+        left = max(0.0, book.t_open + cfg.run.discharge_s - t)
     q_now = run.rows[-1]["mass_flow_gps"] if run.rows and book.phase == "discharge" else 0.0
     q_mean = run.mean_mass_flow_gps()
     f_run, f_now = meter.factor(), meter.factor(recent=True)
-    left = max(0.0, total - t)
     eta = f_now * left if f_now == f_now else float("nan")
     fields = {
         "phase": book.phase + ("" if book.phase != "discharge" or run.outlet_open else " (gate closed)"),
-        "time": f"{t:.3f} / {total:.3f} s",
+        "time": clock,
         "particles": f"{sim.particles.count():,}",
         "mass flow": f"{q_now:.1f} g/s now, {q_mean:.1f} g/s since opening",
         "discharged": f"{1e3 * book.discharged_mass:.1f} g ({book.discharged_count:,} particles)",
@@ -145,7 +149,7 @@ class LivePanel:
                 t.add_row(k, v)
         else:
             t.add_row("starting", f"{self.run.g.name}: compiling kernels, filling")
-        return Panel(t, title=f"tdem run: {self.run.g.name}", expand=False)
+        return Panel(t, title=f"tdem: {self.run.g.name} → {self.run.out}", expand=False)
 
     def start(self) -> None:
         self._live.start()

@@ -73,7 +73,7 @@ class LiveView:
     color_by : str, optional
         First colour mode (default: the run's ``output.color_by``).
     gui_factory : callable, optional
-        ``gui_factory(name, (width, height))`` returning a ``ti.GUI``-like window (tests).
+        ``gui_factory(view, (width, height))`` returning a ``ti.GUI``-like window (tests).
     """
 
     def __init__(self, run, height_px: int = 480, color_by: str | None = None, gui_factory=None):
@@ -179,7 +179,7 @@ class LiveView:
 
     def _open(self, res):
         if self._gui_factory is not None:
-            return self._gui_factory(f"tdem view: {self.run.g.name}", res)
+            return self._gui_factory(self, res)
         import taichi as ti
 
         gui = ti.GUI(f"tdem view: {self.run.g.name}", res=res, background_color=0xFFFFFF)

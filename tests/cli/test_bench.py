@@ -8,7 +8,7 @@ from sweeps.cli import app
 
 KEYS = {"case", "particles", "steps", "particle_steps_per_s", "ms_per_step", "bytes_per_particle", "arch",
         "threads", "contacts_per_step", "compile_warmup_s", "kernel_ms", "mass_flow_gps", "mass_flow_err_gps",
-        "bytes_per_slot", "memory_bytes", "rebuilds", "sorts"}
+        "bytes_per_slot", "memory_bytes", "rebuilds", "sorts", "real_time_factor"}
 PHASES = {"step_ms", "forces_ms", "walls_ms", "contacts_ms", "integrate_ms", "build_ms", "sensors_ms_per_step"}
 
 
@@ -28,6 +28,9 @@ def test_bench_json_schema(tmp_path):
         r["bytes_per_particle"] * r["particles"] / r["memory_bytes"] - 1) < 0.01
     assert r["bytes_per_particle"] >= r["bytes_per_slot"] > 100
     assert "tdem bench" in res.output
+    # wall s per simulated s of the timed steps: the step time over dt
+    assert abs(r["real_time_factor"] * r["dt_s"] * r["steps"] / r["seconds"] - 1) < 1e-9
+    assert "wall s/sim s" in res.output
 
 
 def test_bench_refuses_unknown_case():

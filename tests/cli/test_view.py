@@ -1,0 +1,180 @@
+"""`tdem view`: the live window under a virtual X server (Xvfb), its keys through a scripted window,
+and the one-line refusal without a display."""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from sweeps.cli import app
+
+runner = CliRunner()
+SHORT = ["-g", "mini", "--seed", "4", "--settle", "0.05", "--duration", "0.1", "--quiet"]
+HEIGHT_PX = 360
+STEEL = np.array([150, 156, 166])
+
+
+@pytest.fixture(scope="module")
+def xvfb():
+    """A private X display (":N") from Xvfb, or a skip saying why there is none."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb; .ci/run installs it)")
+    for n in range(140, 160):
+        if os.path.exists(f"/tmp/.X11-unix/X{n}") or os.path.exists(f"/tmp/.X{n}-lock"):
+            continue
+        proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        for _ in range(100):
+            if os.path.exists(f"/tmp/.X11-unix/X{n}") or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        if proc.poll() is None:
+            yield f":{n}"
+            proc.terminate()
+            proc.wait(10)
+            return
+    pytest.skip("Xvfb did not start on any of the displays :140-:159")
+
+
+def _rows(path):
+    with (path / "timeseries.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_view_draws_the_rig_and_runs_what_tdem_run_runs(tmp_path, xvfb):
+    import geometry as geo
+
+    out, shot = tmp_path / "view", tmp_path / "shot.png"
+    res = runner.invoke(app, ["view", *SHORT, "--out", str(out), "--screenshot", str(shot), "--no-hold",
+                              "--height-px", str(HEIGHT_PX)], env={"DISPLAY": xvfb})
+    assert res.exit_code == 0, res.output
+    assert "real-time factor" in res.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "ok"
+    v = s["view"]
+    assert v["frames"] >= 3
+    # the budget is 10 % of the run; the first frames come before any cost is known, and a short run
+    # under load is noisy: a loose bound that a window drawing every step would break
+    assert v["draw_fraction"] < 0.3
+    assert s["real_time_factor"] > 0
+
+    img = iio.imread(shot)[..., :3].astype(int)
+    g = geo.load_exchanger("mini")
+    r_max = 0.002  # default 4 mm beads, no size spread
+    scale = HEIGHT_PX / (g.height + 4 * r_max)  # the frame shows two radii below the slot and above the rim
+    header = img.shape[0] - HEIGHT_PX
+    assert 20 < header < 100  # the text lines above the views
+    assert img.std() > 30  # not blank
+    # the tube discs are where the geometry puts them: steel grey at each projected centre
+    for t in g.tubes:
+        col, row = int(t.x * scale), header + int((g.height + 2 * r_max - t.z) * scale)
+        assert np.abs(img[row, col] - STEEL).max() <= 3, (t, img[row, col])
+        # and particles (not steel, not background) just outside the disc, under it
+        below = img[row + int(1.4 * t.radius * scale), col]
+        assert np.abs(below - STEEL).max() > 10 and (below < 250).any()
+    # dyed layers: the brown bottom band fills the hopper's wedge
+    brown = np.array([139, 90, 43])
+    wedge = img[header + int((g.height + 2 * r_max - 0.5 * g.wedge_height) * scale)]
+    assert (np.abs(wedge - brown).max(axis=1) < 60).sum() > 10
+
+    # the same run as `tdem run`: the same series on disk (wall times aside)
+    ref = tmp_path / "run"
+    res = runner.invoke(app, ["run", *SHORT, "--out", str(ref)])
+    assert res.exit_code == 0, res.output
+    a, b = _rows(out), _rows(ref)
+    assert len(a) == len(b) > 2
+    for ra, rb in zip(a, b, strict=True):
+        for k in ra:
+            if k != "wall_time_s":
+                assert ra[k] == rb[k] or abs(float(ra[k]) - float(rb[k])) <= 1e-9 * max(1.0, abs(float(rb[k]))), k
+
+
+class ScriptedWindow:
+    """A ti.GUI stand-in: presses the keys ``script(view)`` returns at each event poll."""
+
+    running = True
+
+    def __init__(self, script, view):
+        self.script, self.view, self.shown, self.saved = script, view, 0, []
+
+    def set_image(self, img):
+        self.last = img
+
+    def show(self, file=None):
+        self.shown += 1
+        if file:
+            iio.imwrite(file, np.ascontiguousarray(self.last[:, ::-1].transpose(1, 0, 2)))
+            self.saved.append(Path(file))
+
+    def get_events(self, *_filter):
+        class E:
+            def __init__(self, k):
+                self.key = k
+
+        return [E(k) for k in self.script(self.view)]
+
+
+def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
+    """Keys through a scripted window (no X server): colour mode, screenshot, gate shut and reopened,
+    pause and single step, then Esc, which ends the run like Ctrl-C with its outputs kept."""
+    from sweeps.config import load_config
+    from sweeps.view import view_run
+
+    done = []
+
+    def script(view):
+        run = view.run
+        book = run.bookkeeping
+        if not done:
+            done.append("g-fill")
+            return ["g", "c"]  # the gate is refused while filling; colour by speed
+        if book.phase == "discharge" and "close" not in done:
+            done.append("close")
+            return ["g", "s"]
+        if "close" in done and "open" not in done and run.sim.time > book.t_open + 0.03:
+            done.append("open")
+            return ["g", " "]  # reopen, pause
+        if "open" in done and "step" not in done:
+            done.append("step")
+            return ["n"]  # one frame's steps, paused again
+        if "step" in done and "quit" not in done:
+            done.append("quit")
+            return ["Escape"]
+        return []
+
+    cfg = load_config(overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
+                                 "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.01}})
+    out = tmp_path / "keys"
+    s = view_run(cfg, out, gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
+                 height_px=HEIGHT_PX)
+    assert done == ["g-fill", "close", "open", "step", "quit"]
+    assert s["status"] == "interrupted" and "window closed" in s["message"]
+    assert (out / "checkpoint.npz").exists() and (out / "summary.json").exists()
+    assert s["simulation"]["time_s"] < 0.05 + 0.4 + 0.3  # it stopped before the discharge's end
+    v = s["view"]
+    assert len(v["screenshots"]) == 1 and Path(v["screenshots"][0]).exists()
+    assert v["paused_s"] > 0 and s["timings_s"]["paused_s"] == pytest.approx(v["paused_s"], abs=1e-3)
+    gates = [int(r["gate_open"]) for r in _rows(out) if r["phase"] == "discharge"]
+    assert 0 in gates and gates[-1] == 1  # shut for a while, then open again
+    closed_q = [float(r["mass_flow_gps"]) for r in _rows(out) if r["phase"] == "discharge" and r["gate_open"] == "0"]
+    assert len(closed_q) >= 2 and closed_q[-1] == 0.0  # nothing leaves a shut gate (once the falling ones are out)
+    shot = iio.imread(v["screenshots"][0])
+    assert shot.shape[0] > HEIGHT_PX and shot.std() > 30
+
+
+def test_view_without_display_says_so_in_one_line():
+    res = runner.invoke(app, ["view", "-g", "mini"], env={"DISPLAY": None})
+    assert res.exit_code == 1
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "no display" in lines[0] and "`tdem run`" in lines[0]
+    res = runner.invoke(app, ["view", "-g", "mini"], env={"DISPLAY": ":987"})
+    assert res.exit_code == 1 and "no X server answers at DISPLAY=:987" in res.output
