@@ -221,6 +221,16 @@ class ExchangerRun:
             raise ConfigError("the outlet gate opens at the end of the fill (run.settle_s)")
         if open_ and not self.outlet_open:
             self.bookkeeping.last_discharge_t = self.sim.time  # the jam clock restarts at reopening
+        if not open_ and self.outlet_open:
+            # The gate is a plane at z = 0 that appears at once: a particle whose centre is below one
+            # radius above it would overlap it by up to its diameter and be shot out of the bed. The
+            # gate cuts the stream there instead: those particles fall out, booked as discharged.
+            self.collect_discharge()
+            s = self.sim.state()
+            cut = np.flatnonzero(s["active"] & (s["position"][:, 2] < s["radius"]))
+            if len(cut):
+                self.sim.remove_particles(cut)
+                self._book_discharged(cut, s["mass"][cut], np.full(len(cut), self.sim.time))
         self.sim.set_gate("outlet", open_)
 
     @property
@@ -465,21 +475,24 @@ class ExchangerRun:
         a run with no discharge for ``run.jam_time_s`` after opening is jammed."""
         rec = self.sim.discharged()
         if len(rec):
-            st = self.bookkeeping
-            st.discharged_mass += float(rec["mass"].sum())
-            st.discharged_count += len(rec)
-            st.last_discharge_t = float(rec["time"].max())
-            res = rec["time"] - st.t_insert[rec["id"]]
-            st.residence += res[~st.recycled[rec["id"]]].tolist()
-            st.residence_recycled += res[st.recycled[rec["id"]]].tolist()
-            st.pending += len(rec)
-            self._interval_mass += float(rec["mass"].sum())
+            self._book_discharged(rec["id"], rec["mass"], rec["time"])
         book = self.bookkeeping
         if (book.phase == "discharge" and book.t_open is not None and self.outlet_open
                 and self.sim.time - max(book.last_discharge_t, book.t_open) > self.cfg.run.jam_time_s):
             self.status = "jammed"
             self.message = (f"no particle left through the outlet for {self.cfg.run.jam_time_s} s "
                             f"(t = {self.sim.time:.3f} s): the outlet jammed")
+
+    def _book_discharged(self, ids, mass, t) -> None:
+        st = self.bookkeeping
+        st.discharged_mass += float(mass.sum())
+        st.discharged_count += len(ids)
+        st.last_discharge_t = float(t.max())
+        res = t - st.t_insert[ids]
+        st.residence += res[~st.recycled[ids]].tolist()
+        st.residence_recycled += res[st.recycled[ids]].tolist()
+        st.pending += len(ids)
+        self._interval_mass += float(mass.sum())
 
     def recycle(self):
         """Re-insert the discharged particles at the top (``run.recycle``), as many as fit."""

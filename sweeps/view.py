@@ -251,6 +251,13 @@ class LiveView:
             if self.gui is not None:
                 self.gui.running = False
 
+    def shut(self) -> None:
+        """Close the window (the run has ended)."""
+        self.closed = True
+        if self.gui is not None and hasattr(self.gui, "close"):
+            self.gui.close()
+        self.gui = None
+
     def _events(self) -> None:
         if self.gui is None or self.closed:
             return
@@ -338,4 +345,5 @@ def view_run(cfg, out_dir, progress: bool = False, resume: bool = False, height_
         view.screenshot(screenshot)
     if hold:
         view.hold()
+    view.shut()
     return summary

@@ -18,6 +18,9 @@ from sweeps.cli import app
 
 runner = CliRunner()
 SHORT = ["-g", "mini", "--seed", "4", "--settle", "0.05", "--duration", "0.1", "--quiet"]
+# 6 mm beads (and a slot of 3 of them) on the mini rig: ~650 particles, so a run is mostly start-up
+COARSE = "[run]\noutlet_width_mm = 18.0\n[particles]\ndiameter_mm = 6.0\n"
+R_MAX = 0.003
 HEIGHT_PX = 360
 STEEL = np.array([150, 156, 166])
 
@@ -54,7 +57,9 @@ def test_view_draws_the_rig_and_runs_what_tdem_run_runs(tmp_path, xvfb):
     import geometry as geo
 
     out, shot = tmp_path / "view", tmp_path / "shot.png"
-    res = runner.invoke(app, ["view", *SHORT, "--out", str(out), "--screenshot", str(shot), "--no-hold",
+    (tmp_path / "coarse.toml").write_text(COARSE)
+    short = ["-c", str(tmp_path / "coarse.toml"), *SHORT]
+    res = runner.invoke(app, ["view", *short, "--out", str(out), "--screenshot", str(shot), "--no-hold",
                               "--height-px", str(HEIGHT_PX)], env={"DISPLAY": xvfb})
     assert res.exit_code == 0, res.output
     assert "real-time factor" in res.output
@@ -69,7 +74,7 @@ def test_view_draws_the_rig_and_runs_what_tdem_run_runs(tmp_path, xvfb):
 
     img = iio.imread(shot)[..., :3].astype(int)
     g = geo.load_exchanger("mini")
-    r_max = 0.002  # default 4 mm beads, no size spread
+    r_max = R_MAX  # no size spread
     scale = HEIGHT_PX / (g.height + 4 * r_max)  # the frame shows two radii below the slot and above the rim
     header = img.shape[0] - HEIGHT_PX
     assert 20 < header < 100  # the text lines above the views
@@ -78,9 +83,11 @@ def test_view_draws_the_rig_and_runs_what_tdem_run_runs(tmp_path, xvfb):
     for t in g.tubes:
         col, row = int(t.x * scale), header + int((g.height + 2 * r_max - t.z) * scale)
         assert np.abs(img[row, col] - STEEL).max() <= 3, (t, img[row, col])
-        # and particles (not steel, not background) just outside the disc, under it
-        below = img[row + int(1.4 * t.radius * scale), col]
-        assert np.abs(below - STEEL).max() > 10 and (below < 250).any()
+        # and the disc ends at the tube's radius: no steel a third of a radius outside it, all round
+        for ang in np.linspace(0.0, 2 * np.pi, 12, endpoint=False):
+            rr = 1.33 * t.radius * scale
+            ring = img[row + int(rr * np.sin(ang)), col + int(rr * np.cos(ang))]
+            assert np.abs(ring - STEEL).max() > 10, (t, ang, ring)
     # dyed layers: the brown bottom band fills the hopper's wedge
     brown = np.array([139, 90, 43])
     wedge = img[header + int((g.height + 2 * r_max - 0.5 * g.wedge_height) * scale)]
@@ -88,7 +95,7 @@ def test_view_draws_the_rig_and_runs_what_tdem_run_runs(tmp_path, xvfb):
 
     # the same run as `tdem run`: the same series on disk (wall times aside)
     ref = tmp_path / "run"
-    res = runner.invoke(app, ["run", *SHORT, "--out", str(ref)])
+    res = runner.invoke(app, ["run", *short, "--out", str(ref)])
     assert res.exit_code == 0, res.output
     a, b = _rows(out), _rows(ref)
     assert len(a) == len(b) > 2
@@ -151,7 +158,9 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
             return ["Escape"]
         return []
 
-    cfg = load_config(overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
+    (tmp_path / "coarse.toml").write_text(COARSE)
+    cfg = load_config(tmp_path / "coarse.toml",
+                      overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
                                  "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.01}})
     out = tmp_path / "keys"
     s = view_run(cfg, out, gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
