@@ -3,7 +3,7 @@
 The window (Taichi's ``ti.GUI``, X11 on Linux) shows the front view through the glass and the
 side view, drawn by the off-screen renderer that writes the run's GIF frames
 (:mod:`taichi_dem.render`), from the solver's own particle fields: each frame copies only the
-positions, radii, active flags and the colouring field (tag, velocity or temperature). Above the
+positions, radii, active flags and the colouring field (tag or velocity). Above the
 views: simulated time, particle count, mass flow and the real-time factor.
 
 The view is a watcher of :class:`sweeps.run.ExchangerRun` and draws between its steps. The frame
@@ -57,9 +57,8 @@ def display_problem() -> str | None:
     return None
 
 
-def color_modes(sim) -> tuple[str, ...]:
-    """The colour modes this run can show: dyed layer, speed, and temperature where the particles have one."""
-    return ("band", "speed") + (("temperature",) if hasattr(sim.particles, "temperature") else ())
+#: colour modes, in the order key c cycles them (those of ExchangerRun.frame_colors)
+COLOR_MODES = ("band", "speed")
 
 
 class LiveView:
@@ -86,7 +85,7 @@ class LiveView:
         seg_f, seg_s = run.wall_outlines()
         self.recorder = render.FrameRecorder(self.front, self.side, tubes=[(t.x, t.z, t.radius) for t in run.g.tubes],
                                              segments_front=seg_f, segments_side=seg_s, keep=False)
-        self.modes = color_modes(run.sim)
+        self.modes = COLOR_MODES
         self.mode = color_by or run.cfg.output.color_by
         if self.mode not in self.modes:
             raise ValueError(f"color_by must be one of {list(self.modes)}, got {self.mode!r}")
@@ -97,8 +96,7 @@ class LiveView:
         self.header_px = 46
         # the colour bar's panel, reserved in every mode so the window keeps its size
         probe = np.zeros((height_px, 1, 3), np.uint8)
-        self._bar_px = max(render.add_colorbar(probe, 0.0, 50.0, lab).shape[1] - 1
-                           for lab in ("speed [mm/s]", "temperature [K]"))
+        self._bar_px = render.add_colorbar(probe, 0.0, 50.0, "speed [mm/s]").shape[1] - 1
         self.paused = False
         self.closed = False
         self.frames = 0
@@ -119,13 +117,6 @@ class LiveView:
 
     def _colors(self, a):
         p = self.run.sim.particles
-        if self.mode == "temperature":
-            from taichi_dem import render
-
-            temp = p.temperature.to_numpy()[a]
-            lo, hi = (float(temp.min()), float(temp.max())) if len(temp) else (0.0, 1.0)
-            hi = hi if hi > lo else lo + 1.0
-            return render.colormap((temp - lo) / (hi - lo)), (lo, hi, "temperature [K]")
         tag = p.tag.to_numpy()[a] if self.mode == "band" else None
         vel = p.vel.to_numpy()[a] if self.mode == "speed" else None
         return self.run.frame_colors(self.mode, tag, vel)
