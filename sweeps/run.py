@@ -187,10 +187,10 @@ class ExchangerRun:
         self._samplers.append(fn)
 
     def add_watcher(self, fn) -> None:
-        """Call ``fn(boundary)`` while the run advances: after each chunk's events (``boundary=True``:
-        a consistent state, where :meth:`set_outlet` and :meth:`stop` may be called) and every
-        :attr:`watch_steps` steps inside a chunk (``boundary=False``: read the state, change nothing).
-        The time spent in watchers is kept out of the phases' timings (``timings_s.watch_s``)."""
+        """Call ``fn(boundary)`` while the run advances: after each chunk's events (``boundary=True``)
+        and every :attr:`watch_steps` steps inside a chunk (``boundary=False``). A watcher reads the
+        state; the only changes it may make are :meth:`set_outlet` and :meth:`stop`. The time spent in
+        watchers is kept out of the phases' timings (``timings_s.watch_s``)."""
         self._watchers.append(fn)
 
     def request_watch_steps(self, steps: int) -> None:
@@ -208,8 +208,8 @@ class ExchangerRun:
         self.timings["watch_s"] = self.timings.get("watch_s", 0.0) + _time.perf_counter() - t0
 
     def stop(self, message: str) -> None:
-        """End the run at the next chunk boundary as an interruption (summary and checkpoint are
-        written; ``tdem run --resume`` continues it)."""
+        """End the run as an interruption before its next steps (summary and checkpoint are written;
+        ``tdem run --resume`` continues it)."""
         if self.status == "running":
             self.status = "interrupted"
             self.message = message
@@ -402,6 +402,8 @@ class ExchangerRun:
                 steps -= k
                 if steps > 0:
                     self._notify(False)
+                    if self.status != "running":
+                        break
             watched = self.timings.get("watch_s", 0.0) - w0
             self.timings[f"{phase}_s"] = self.timings.get(f"{phase}_s", 0.0) + _time.perf_counter() - t0 - watched
             self._events()
