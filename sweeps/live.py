@@ -110,7 +110,7 @@ def panel_fields(run, meter: RateMeter) -> dict[str, str]:
         "mass flow": f"{q_now:.1f} g/s now, {q_mean:.1f} g/s since opening",
         "discharged": f"{1e3 * book.discharged_mass:.1f} g ({book.discharged_count:,} particles)",
         "steps/s": _num(meter.steps_per_s(), "{:,.0f}"),
-        "real-time factor": f"{_num(f_now, '{:.3g}')} wall s per simulated s now, {_num(f_run, '{:.3g}')} overall",
+        "real-time factor": f"{factor_text(f_now)} wall s per simulated s now, {factor_text(f_run)} overall",
         "wall": f"{meter.wall_s():.0f} s, about {_num(eta, '{:.0f}')} s to go",
     }
     return fields
@@ -118,6 +118,11 @@ def panel_fields(run, meter: RateMeter) -> dict[str, str]:
 
 def _num(x: float, fmt: str) -> str:
     return fmt.format(x) if x == x else "-"
+
+
+def factor_text(f: float) -> str:
+    """A real-time factor as text: three figures, whole numbers from 1000 up, "-" when unknown."""
+    return _num(f, "{:,.0f}" if f >= 1000 else "{:.3g}")
 
 
 class LivePanel:

@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from sweeps.live import RateMeter
+from sweeps.live import RateMeter, factor_text
 
 #: most of the run's wall time drawing may take
 DRAW_BUDGET = 0.10
@@ -132,7 +132,7 @@ class LiveView:
         lines = [
             f"{state}t = {sim.time:.3f} s  {book.phase}, gate {gate}   N = {sim.particles.count():,}   "
             f"Q = {q_now:.1f} g/s (mean {run.mean_mass_flow_gps():.1f})",
-            f"real-time factor {f:.3g} wall s per simulated s   window {100 * share:.1f} % of it   "
+            f"real-time factor {factor_text(f)} wall s per simulated s   window {100 * share:.1f} % of it   "
             if f == f else "real-time factor: measuring   "
             f"colour: {self.mode}",
             self._note if self._note and time.perf_counter() < self._note_until else KEYS,

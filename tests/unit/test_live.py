@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from sweeps.live import LivePanel, RateMeter, panel_fields
+from sweeps.live import LivePanel, RateMeter, factor_text, panel_fields
 
 
 class Clock:
@@ -34,6 +34,10 @@ def test_rate_meter_factor_and_steps_per_second():
     assert m.factor(recent=True) == pytest.approx(400.0)
     assert m.factor() == pytest.approx(30.0 / 0.1)
     assert m.steps_for(0.5) == 125  # 250 steps/s now
+
+
+def test_factor_text():
+    assert [factor_text(x) for x in (0.5, 63.24, 999.4, 2673.2, float("nan"))] == ["0.5", "63.2", "999", "2,673", "-"]
 
 
 def test_rate_meter_leaves_pauses_out():
@@ -77,7 +81,7 @@ def test_panel_fields_show_the_runs_figures(tmp_path):
     assert f["time"].startswith(f"{r.sim.time:.3f} s of 0.05 s fill")
     assert f["particles"] == f"{r.sim.particles.count():,}"
     assert f["steps/s"] == f"{r.sim.steps / 3.0:,.0f}"
-    assert f["real-time factor"].startswith(f"{3.0 / r.sim.time:.3g} wall s per simulated s now")
+    assert f["real-time factor"].startswith(f"{factor_text(3.0 / r.sim.time)} wall s per simulated s now")
     # ETA: the recent factor times what is left of fill and discharge
     left = 0.05 - r.sim.time + 0.05
     assert f["wall"] == f"3 s, about {3.0 / r.sim.time * left:.0f} s to go"
