@@ -276,6 +276,8 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
     for r in results:
         typer.echo(f"{r['case']} ({r['particles']:,}): kernel ms " +
                    ", ".join(f"{k}={v:.3f}" for k, v in r["kernel_ms"].items()))
+        typer.echo(f"{r['case']} ({r['particles']:,}): real-time factor {r['real_time_factor']:.4g} wall s per "
+                   f"simulated s")
     if json_out is not None:
         B.write_json(results if len(results) > 1 else results[0], json_out)
         typer.echo(f"wrote {json_out}")

@@ -30,7 +30,8 @@ def test_bench_json_schema(tmp_path):
     assert "tdem bench" in res.output
     # wall s per simulated s of the timed steps: the step time over dt
     assert abs(r["real_time_factor"] * r["dt_s"] * r["steps"] / r["seconds"] - 1) < 1e-9
-    assert "wall s/sim s" in res.output
+    line = f"mini ({r['particles']:,}): real-time factor {r['real_time_factor']:.4g} wall s per simulated s"
+    assert line in res.output
 
 
 def test_bench_refuses_unknown_case():
