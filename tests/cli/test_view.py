@@ -149,8 +149,12 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
             return ["g", "s"]
         if "close" in done and "open" not in done and run.sim.time > book.t_open + 0.03:
             done.append("open")
-            return ["g", " "]  # reopen, pause
-        if "open" in done and "step" not in done:
+            view.reopened_at = run.sim.time
+            return ["g"]
+        if "open" in done and "pause" not in done and run.rows[-1]["t_s"] > view.reopened_at:
+            done.append("pause")  # once a sample has seen the gate open again
+            return [" "]
+        if "pause" in done and "step" not in done:
             done.append("step")
             return ["n"]  # one frame's steps, paused again
         if "step" in done and "quit" not in done:
@@ -165,7 +169,7 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
     out = tmp_path / "keys"
     s = view_run(cfg, out, gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
                  height_px=HEIGHT_PX)
-    assert done == ["g-fill", "close", "open", "step", "quit"]
+    assert done == ["g-fill", "close", "open", "pause", "step", "quit"]
     assert s["status"] == "interrupted" and "window closed" in s["message"]
     assert (out / "checkpoint.npz").exists() and (out / "summary.json").exists()
     assert s["simulation"]["time_s"] < 0.05 + 0.4 + 0.3  # it stopped before the discharge's end
