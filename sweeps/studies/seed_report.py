@@ -213,7 +213,7 @@ def measurement_set():
 
 #: the cases of the table: name -> run names under the asset folder (summary_<run>.json)
 CASES = {"tdem paper params": ["paper_s1"], "tdem calibrated": ["cal_s11", "cal_s12"],
-         "tdem calibrated, tube pairs 120 mm apart": ["spacing120"]}
+         "tdem pairs 120 mm": ["spacing120"]}
 
 
 def _geometry_source(name: str, asset_dir: Path) -> str:
