@@ -130,6 +130,7 @@ def test_bench_passes_arch(monkeypatch):
         seen.append(arch)
         return {"case": case, "particles": 10, "steps": steps, "ms_per_step": 1.0, "particle_steps_per_s": 1e4,
                 "contacts_per_step": 5, "bytes_per_particle": 300, "compile_warmup_s": 0.1, "threads": 1,
+                "real_time_factor": 10.0,
                 "kernel_ms": {"step": 1.0}}
 
     monkeypatch.setattr(bench, "bench_exchanger", fake)
