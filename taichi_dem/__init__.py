@@ -18,6 +18,10 @@ _LAZY = {
     "Simulation": "taichi_dem.simulation",
     "SimulationError": "taichi_dem.errors",
     "rayleigh_time_step": "taichi_dem.materials",
+    "ThermalModel": "taichi_dem.thermal.model",
+    "ThermalProperties": "taichi_dem.thermal.model",
+    "WallHeat": "taichi_dem.thermal.model",
+    "Gas": "taichi_dem.thermal.model",
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]

@@ -25,6 +25,8 @@ from taichi_dem.neighbors import WALL_KEY, NeighborGrid
 from taichi_dem.schedule import SERIAL_CAPACITY, Schedule, choose_execution
 from taichi_dem.state import ParticleState
 from taichi_dem.step import DISCHARGE_DTYPE, Step
+from taichi_dem.thermal.heat import HeatTransfer
+from taichi_dem.thermal.model import ThermalModel
 from taichi_dem.walls.wallset import WallSet
 
 __all__ = ["Simulation", "DT_SAFETY", "DT_LIMIT", "REBUILD_MARGIN", "SERIAL_CAPACITY"]
@@ -91,6 +93,10 @@ class Simulation:
         accumulator per chunk of particles, a chunk per thread, no atomics; the bits depend on
         the chunk count (the threads) only, not on the execution mode. "atomic" (the GPU
         default): one accumulator, atomic adds, summation order left to the hardware.
+    thermal : ThermalModel or None
+        Heat transfer (:mod:`taichi_dem.thermal`): a temperature per particle and a heat pass every
+        ``thermal.interval`` steps, its own kernel after the force step. None: no temperatures, and the
+        flow step is unchanged.
     """
 
     def __init__(
@@ -112,6 +118,7 @@ class Simulation:
         execution: str = "auto",
         threads: int | None = None,
         accumulate: str = "auto",
+        thermal: ThermalModel | None = None,
     ):
         runtime.ensure(arch, precision, threads)
         self.arch, self.precision = arch, precision
@@ -166,6 +173,9 @@ class Simulation:
         self.step_kernels = Step(self.particles, self.walls, self.forces, self.gravity, self.chunks, self.atomic,
                                  split, self.fp)
         self.schedule = Schedule(self.step_kernels, self.execution, self.n_threads, self.fp)
+        self.heat = None if thermal is None else HeatTransfer(thermal, self.particles, self.walls,
+                                                              self.table.materials, self.wall_material)
+        self._steps_since_heat = 0
 
         self._max_neighbors = int(max_neighbors)
         self.grid: NeighborGrid | None = None
@@ -180,12 +190,15 @@ class Simulation:
 
     # ------------------------------------------------------------------ particles
     def add_particles(self, position, radius, material: str, velocity=None, angular_velocity=None,
-                      tag=None) -> np.ndarray:
+                      tag=None, temperature=None) -> np.ndarray:
         """Add spheres of one material in free slots; returns their indices.
 
         ``radius`` is a scalar or one value per particle (polydisperse); ``tag`` is an integer
-        per particle kept for colouring and tracking.
+        per particle kept for colouring and tracking; ``temperature`` [K] (one or one each; with a
+        thermal model only, default its ``initial_temperature``).
         """
+        if temperature is not None and self.heat is None:
+            raise ConfigError("temperature given, but the Simulation has no thermal model")
         mat = self.table.material(material)
         mid = self.table.index[material]
         for w in self.walls.ordered:
@@ -200,6 +213,9 @@ class Simulation:
                     f"{DT_LIMIT * t_r:.4g} s for the new particles (radius {float(np.min(rad)):.4g} m)"
                 )
         idx = self.particles.add(position, radius, mat.density, mid, velocity, angular_velocity, tag)
+        if self.heat is not None:
+            self.heat.set_temperature(idx, self.heat.model.initial_temperature if temperature is None
+                                      else temperature)
         if len(idx):
             self._r_max = max(self._r_max, float(np.max(rad)))
             self._r_min_by_mat[mid] = min(self._r_min_by_mat.get(mid, np.inf), float(np.min(rad)))
@@ -309,7 +325,22 @@ class Simulation:
     def step(self) -> None:
         """Advance one time step."""
         self.prepare()
-        self._advance(1)
+        self._heat_after(self._advance(1))
+
+    def _heat_after(self, moved: int) -> None:
+        # the heat pass, its own kernel, once ``interval`` steps have been taken since the last one
+        if self.heat is None:
+            return
+        self._steps_since_heat += moved
+        if self._steps_since_heat >= self.heat.model.interval:
+            self.heat.update(self.grid.pool, self._steps_since_heat * self.dt)
+            self._steps_since_heat = 0
+
+    def temperatures(self) -> np.ndarray:
+        """Temperature [K] per slot (see ``state()['active']``); requires a thermal model."""
+        if self.heat is None:
+            raise ConfigError("the Simulation has no thermal model")
+        return self.heat.temperatures()
 
     def run(self, steps: int | None = None, duration: float | None = None, callback=None,
             callback_interval: int = 0) -> None:
@@ -334,7 +365,11 @@ class Simulation:
         next_cb = callback_interval if callback is not None and callback_interval > 0 else None
         while done < steps:
             stop = min(steps, next_check, next_cb if next_cb is not None else steps)
-            done += self._advance(stop - done)
+            if self.heat is not None:
+                stop = min(stop, done + self.heat.model.interval - self._steps_since_heat)
+            moved = self._advance(stop - done)
+            done += moved
+            self._heat_after(moved)
             if done >= next_check or done == steps:
                 self.check()
                 next_check = done + self.check_interval
@@ -407,6 +442,8 @@ class Simulation:
         for k in checkpoint.PARTICLE_FIELDS:
             f = getattr(state, k)
             f.from_numpy(f.to_numpy()[perm])
+        if self.heat is not None:
+            self.heat.permute(perm)
         state.high = n_active
         self.schedule.split_stale = True
         grid.load_rows(*rows)
@@ -422,6 +459,9 @@ class Simulation:
         """Write the full state (particles, contact histories, gates, clock) to an .npz file
         (:mod:`taichi_dem.checkpoint`); ``extra`` arrays are saved with it."""
         self._collect_discharges()
+        if self.heat is not None:
+            extra = {**(extra or {}), **self.heat.state_arrays(),
+                     "thermal_steps_since": np.array(self._steps_since_heat)}
         c = checkpoint.Checkpoint(
             particles={k: getattr(self.particles, k).to_numpy() for k in checkpoint.PARTICLE_FIELDS},
             gates=self.walls.sl_open.to_numpy(), time=self.time, steps=self.steps, dt=self.dt,
@@ -457,7 +497,15 @@ class Simulation:
             self.grid.load_rows(c.rows["start"], c.rows["key"], c.rows["ft"], c.rows["mr"])
             self._need_build = True  # rebuild (history is carried) to refresh the wall entries
             self._forces_valid = c.forces_valid
-        return c.extra
+        extra = dict(c.extra or {})
+        if self.heat is not None:
+            if "thermal_temperature" not in extra:
+                raise ConfigError(f"{path}: the checkpoint has no temperatures (written without a thermal model)")
+            self.heat.load_arrays(extra)
+            self._steps_since_heat = int(extra["thermal_steps_since"])
+        for k in ("thermal_temperature", "thermal_wall_energy", "thermal_wall_temperature", "thermal_steps_since"):
+            extra.pop(k, None)
+        return extra
 
     # ------------------------------------------------------------------ control & output
     def set_interaction(self, interaction: Interaction) -> None:
