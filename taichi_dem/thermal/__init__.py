@@ -20,10 +20,10 @@ docstring; add it to the dict below; add an analytic test in ``tests/physics``.
 
 from taichi_dem.errors import ConfigError
 from taichi_dem.thermal.conduction import contact_batchelor_obrien, contact_none
-from taichi_dem.thermal.gas_gap import gas_gap_column, gas_gap_none
+from taichi_dem.thermal.gas_gap import gas_gap_column, gas_gap_isothermal, gas_gap_none
 
 CONTACT = {"batchelor_obrien": contact_batchelor_obrien, "none": contact_none}
-GAS = {"column": gas_gap_column, "none": gas_gap_none}
+GAS = {"column": gas_gap_column, "isothermal": gas_gap_isothermal, "none": gas_gap_none}
 RADIATION = ("none",)
 
 

@@ -63,6 +63,23 @@ def gas_gap_column(gap, big_r, sides, t_gas, p):
 
 
 @ti.func
+def gas_gap_isothermal(gap, big_r, sides, t_gas, p):
+    """The same integral with isothermal solids (``w_s = 0``): for a sphere at a wall, touching, this
+    is Schlünder's α_wp (VDI Heat Atlas) times π R². It leaves out the particle's own resistance,
+    which a lumped particle temperature cannot carry elsewhere; the bounding case."""
+    s = ti.max(gap, 0.0)
+    outer = (1.0 + p.layer) * big_r
+    half = big_r + s / sides
+    g = ti.cast(0.0, ti.f64)
+    if half < outer:
+        k_g = gas_conductivity(t_gas, p)
+        r_c2 = ti.min(outer * outer - half * half, big_r * big_r)
+        u_c = ti.sqrt(ti.max(big_r * big_r - r_c2, 0.0))
+        g = column_integral((sides * big_r + p.gap_min + s) / k_g, sides / k_g, big_r, u_c)
+    return g
+
+
+@ti.func
 def gas_gap_none(gap, big_r, sides, t_gas, p):
     """No conduction through the gas (vacuum)."""
     return ti.cast(0.0, ti.f64)
