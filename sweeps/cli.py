@@ -59,6 +59,11 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(line)
     for a, v in st.get("area_velocity_mm_s", {}).items():
         typer.echo(f"  area {a}: wall {v['wall']['mean']:.2f} mm/s, bulk {v['bulk']['mean']:.2f} mm/s")
+    if "thermal" in s:
+        from sweeps.thermal import summary_lines
+
+        for text in summary_lines(s["thermal"]):
+            typer.echo(f"  {text}")
     if s.get("message"):
         typer.echo(f"  {s['message']}")
     typer.echo(f"outputs in {out}")
@@ -84,10 +89,14 @@ def _run_one(cfg, out: Path, quiet: bool, resume: bool = False) -> dict:
 
 @app.command()
 def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duration: DurOpt = 2.5,
-         quiet: QuietOpt = False):
+         quiet: QuietOpt = False,
+         thermal: Annotated[bool, typer.Option("--thermal", help="Heat the bed from the tubes (150 °C tubes, "
+                                               "20 °C inlet): temperature.gif and the heat duty.")] = False):
     """Main job: a small exchanger (preset "mini") filled, then discharged with recycling, to GIF + CSV."""
     out = out or _default_out("demo")
     cfg = _config(None, geometry="mini", arch=arch, seed=seed, duration=duration, settle=0.5)
+    if thermal:
+        cfg = cfg.replace(thermal={"enabled": True})
     _run_one(cfg, out, quiet)
 
 

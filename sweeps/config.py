@@ -37,6 +37,9 @@ Example (every key optional; these are the defaults)::
     vtk_interval_s = 0.0        # 0: no ParaView snapshots
     checkpoint_interval_s = 0.0 # 0: checkpoint only at the end (> 0 also keeps fill.npz, the settled fill)
     track_interval_s = 0.0      # > 0: record the glass-wall layer's particles (tracks.bin) this often
+
+    [thermal]                   # heat transfer, off by default; keys and defaults: sweeps.thermal.ThermalSection
+    enabled = false
 """
 
 import dataclasses
@@ -45,6 +48,7 @@ import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from sweeps.thermal import ThermalSection
 from taichi_dem.errors import ConfigError
 
 #: names of taichi_dem.contact.ROLLING (kept here so loading a config does not import Taichi)
@@ -173,6 +177,7 @@ class OutputSection:
         for k in ("frame_interval_s", "vtk_interval_s", "checkpoint_interval_s", "track_interval_s"):
             _check(getattr(self, k) >= 0, f"output.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.color_by in ("band", "speed"), f"output.color_by must be 'band' or 'speed', got {self.color_by!r}")
+        # with [thermal] enabled a run also writes temperature.gif, coloured by temperature
         _check(self.frame_height_px >= 32, f"output.frame_height_px must be >= 32, got {self.frame_height_px}")
 
 
@@ -183,6 +188,7 @@ class RunConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     materials: MaterialsConfig = field(default_factory=MaterialsConfig)
     output: OutputSection = field(default_factory=OutputSection)
+    thermal: ThermalSection = field(default_factory=ThermalSection)  # heat transfer (sweeps.thermal)
 
     def replace(self, **sections) -> "RunConfig":
         """New config with some fields changed: ``cfg.replace(run={"seed": 2})``."""

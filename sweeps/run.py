@@ -25,6 +25,7 @@ import numpy as np
 import geometry as geo
 from sweeps.config import RunConfig, to_toml
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
+from sweeps.thermal import ThermalSensors, thermal_model
 from taichi_dem import __version__
 from taichi_dem.errors import ConfigError, SimulationError
 
@@ -152,7 +153,9 @@ class ExchangerRun:
         self.capacity = cfg.run.max_particles or self._estimate_capacity()
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
-                              domain=self.domain, check_interval=200, execution=cfg.run.execution)
+                              domain=self.domain, check_interval=200, execution=cfg.run.execution,
+                              thermal=thermal_model(cfg, self.g, [w.name for w in self.walls]))
+        self.thermal = None if self.sim.heat is None else ThermalSensors(self.sim, self.g, cfg.thermal)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
         self.bookkeeping = RunState()
         self.bookkeeping.t_insert = np.zeros(self.capacity)
@@ -426,6 +429,8 @@ class ExchangerRun:
             st.residence_recycled += res[st.recycled[rec["id"]]].tolist()
             st.pending += len(rec)
             self._interval_mass += float(rec["mass"].sum())
+            if self.thermal is not None:
+                self.thermal.on_discharge(rec["id"])
         book = self.bookkeeping
         if (book.phase == "discharge" and book.t_open is not None
                 and self.sim.time - max(book.last_discharge_t, book.t_open) > self.cfg.run.jam_time_s):
@@ -490,6 +495,8 @@ class ExchangerRun:
             row[f"v_{k}_bulk_mm_s"] = vb
         speed = np.linalg.norm(vel, axis=1)
         row["stagnant_fraction"] = float(np.mean(speed < 5e-4)) if len(speed) else np.nan
+        if self.thermal is not None:
+            row.update(self.thermal.row())
         row["wall_time_s"] = round(_time.perf_counter() - self._t_start, 3)
         self.rows.append(row)
         if self._csv is None:
@@ -525,6 +532,9 @@ class ExchangerRun:
             self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
                                                   segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir,
                                                   colorbar=cbar)
+            if self.thermal is not None:
+                self._recorder_T = self.thermal.recorder(front, side, [(t.x, t.z, t.radius) for t in self.g.tubes],
+                                                         seg_f, seg_s)
         s = self.sim.state()
         a = s["active"]
         if self.cfg.output.color_by == "speed":
@@ -533,6 +543,8 @@ class ExchangerRun:
             colors = render.colors_by_band(s["tag"][a])
         cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self._q_so_far():.1f} g/s"
         self._recorder.capture(s["position"][a], s["radius"][a], colors, caption=cap)
+        if self.thermal is not None:
+            self._recorder_T.capture(s["position"][a], s["radius"][a], self.thermal.colors(a), caption=cap)
 
     def _vtk(self):
         import meshio
@@ -638,6 +650,8 @@ class ExchangerRun:
         if self._recorder is not None and self._recorder.count > 0:
             gif = self.out / "flow.gif"
             self._recorder.save_gif(gif, fps=10)
+            if self.thermal is not None:
+                self._recorder_T.save_gif(self.out / "temperature.gif", fps=10)
         ckpt = None
         try:
             ckpt = self.checkpoint()
@@ -677,6 +691,10 @@ class ExchangerRun:
             "timings_s": {**{k: round(v, 3) for k, v in self.timings.items()},
                           "total": round(_time.perf_counter() - self._t_start, 3)},
         }
+        if self.thermal is not None:
+            steady = summary["steady"]
+            summary["thermal"] = self.thermal.summary(self.rows, steady.get("start_s"))
+            summary["outputs"]["temperature_gif"] = "temperature.gif" if gif else None
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
         return summary
 

@@ -157,6 +157,11 @@ def colors_by_speed(speed, vmax=None, cmap="viridis", vmin=0.0):
     return colormap((s - vmin) / (vmax - vmin), cmap), (vmin, vmax)
 
 
+def colors_by_value(values, vmin, vmax, cmap="viridis"):
+    """Colour particles by any scalar (e.g. temperature) on the fixed scale [vmin, vmax]: (n, 3) uint8."""
+    return colormap((np.asarray(values, np.float64) - vmin) / (vmax - vmin), cmap)
+
+
 def _as_rgb01(colors, n):
     """(n, 3) float32 colours in [0, 1] from uint8 or float input (one colour broadcasts)."""
     c = np.asarray(colors)
@@ -678,6 +683,7 @@ __all__: Sequence[str] = [
     "colormap",
     "colors_by_band",
     "colors_by_speed",
+    "colors_by_value",
     "write_gif",
     "write_png",
 ]
