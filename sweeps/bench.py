@@ -60,8 +60,12 @@ def _phase_times(sim, reps=20) -> dict:
 
 def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | None = None,
                     precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15,
-                    execution: str = "auto") -> dict:
-    """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling."""
+                    execution: str = "auto", thermal: bool = False) -> dict:
+    """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling.
+
+    ``thermal``: with heat transfer on (``[thermal]`` defaults); the timed steps then include the heat
+    passes, and ``kernel_ms`` gains ``heat_pass_ms`` and ``heat_per_step_ms`` (one pass spread over its
+    ``interval_steps``)."""
     from sweeps.config import load_config
     from sweeps.run import ExchangerRun
     from taichi_dem import runtime
@@ -71,7 +75,8 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     runtime.ensure(arch, precision, threads)
     cfg = load_config(overrides={"run": {"geometry": preset, "seed": BENCH_SEED, "arch": arch, "precision": precision,
                                          "execution": execution, "settle_s": settle_s, "discharge_s": 0.0},
-                                 "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.05}})
+                                 "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.05},
+                                 "thermal": {"enabled": thermal}})
     import tempfile
 
     out = tempfile.mkdtemp(prefix=f"tdem-bench-{case}-")
@@ -122,6 +127,10 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     phases = _phase_times(sim)
     phases["sensors_ms_per_step"] = 1e3 * t_sample / max(1, round(cfg.output.sensor_interval_s / sim.dt))
     phases["build_per_step_ms"] = phases["build_ms"] * (sim.grid.builds - builds0) / max(1, steps)
+    if sim.heat is not None:
+        heat = _timed(lambda: sim.heat.update(sim.grid.pool, sim.heat.model.interval * sim.dt), 10)
+        phases["heat_pass_ms"] = 1e3 * heat
+        phases["heat_per_step_ms"] = 1e3 * heat / sim.heat.model.interval
     return _result(case, sim, n_mean, steps, timed, compile_s, threads, phases, state,
                    mass_flow_gps=q, mass_flow_err_gps=q_err, window_s=t_window,
                    rebuilds=sim.grid.builds - builds0, sorts=r.sorts - sorts0, geometry=preset)

@@ -96,7 +96,8 @@ def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duratio
     out = out or _default_out("demo")
     cfg = _config(None, geometry="mini", arch=arch, seed=seed, duration=duration, settle=0.5)
     if thermal:
-        cfg = cfg.replace(thermal={"enabled": True})
+        # a few seconds heat the first layers by a few kelvin: a colour scale that shows them
+        cfg = cfg.replace(thermal={"enabled": True, "frame_max_C": 30.0})
     _run_one(cfg, out, quiet)
 
 
@@ -208,7 +209,9 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
           precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
           json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
           execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
-          arch: ArchOpt = None):
+          arch: ArchOpt = None,
+          thermal: Annotated[bool, typer.Option("--thermal", help="Heat transfer on ([thermal] defaults); the "
+                                                "exchanger cases then time the heat passes too.")] = False):
     """Benchmark standard cases (fixed seeds); times only simulation steps."""
     from rich.console import Console
     from rich.table import Table
@@ -226,7 +229,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
                                        arch=arch or "cpu", threads=threads, precision=precision, execution=execution)
         else:
             results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision,
-                                             execution=execution))
+                                             execution=execution, thermal=thermal))
     t = Table(title="tdem bench")
     for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
                 "threads", "mass flow g/s"):

@@ -246,6 +246,8 @@ class ExchangerRun:
         self.bookkeeping.t_open = self.sim.time
         self.bookkeeping.last_discharge_t = self.sim.time
         self.bookkeeping.phase = "discharge"
+        if self.thermal is not None:
+            self.thermal.on_open()
 
     def _top_up(self, rounds: int = 8, settle_s: float = 0.04):
         """Fill the top layer until the bed reaches the rim (a settled lattice can end below it,
@@ -430,7 +432,7 @@ class ExchangerRun:
             st.pending += len(rec)
             self._interval_mass += float(rec["mass"].sum())
             if self.thermal is not None:
-                self.thermal.on_discharge(rec["id"])
+                self.thermal.on_discharge(rec["id"], rec["mass"])
         book = self.bookkeeping
         if (book.phase == "discharge" and book.t_open is not None
                 and self.sim.time - max(book.last_discharge_t, book.t_open) > self.cfg.run.jam_time_s):

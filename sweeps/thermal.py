@@ -58,6 +58,7 @@ class ThermalSection:
     gas_layer: float = 0.4
     interval_steps: int = 50
     near_tube_mm: float = 12.0
+    frame_max_C: float | None = None  # top of temperature.gif's colour scale (None: the hottest fixed tube)
 
     def __post_init__(self):
         _check(self.tube_condition in CONDITIONS,
@@ -132,14 +133,46 @@ class ThermalSensors:
         self.last_energy = self._energies()
         self.outlet: list[float] = []  # temperatures [K] of the particles discharged since the last sample
         self.outlet_all: list[float] = []
+        self.t_in = th.inlet_temperature_C + CELSIUS
+        self.c_p = th.particle_heat_capacity_J_kgK
+        self.opened: tuple[float, float] | None = None  # (walls' heat [J], bed's heat rel. inlet [J]) at opening
+        self.outflow_J = 0.0  # Σ m c (T − T_in) of the particles discharged since the opening
+
+    def _bed_heat(self) -> float:
+        # relative to the inlet temperature, at which every particle enters: insertions add nothing
+        return self.sim.heat.heat_content() - self.t_in * self.c_p * self._bed_mass()
+
+    def _bed_mass(self) -> float:
+        s = self.sim.state()
+        return float(np.sum(s["mass"][s["active"]].astype(np.float64)))
+
+    def _walls_heat(self) -> float:
+        return float(sum(w["energy_J"] for w in self.sim.heat.wall_report().values()))
+
+    def on_open(self) -> None:
+        """The outlet opens: the energy balance of the discharge starts here."""
+        self.opened = (self._walls_heat(), self._bed_heat())
+        self.outflow_J = 0.0
+
+    def energy_balance(self) -> dict | None:
+        """Heat from the walls since the opening = the bed's gain + the heat carried out (relative to the
+        inlet temperature); the residual is round-off when the bookkeeping is right."""
+        if self.opened is None:
+            return None
+        walls = self._walls_heat() - self.opened[0]
+        gain = self._bed_heat() - self.opened[1]
+        scale = max(abs(walls), abs(gain), abs(self.outflow_J), 1e-300)
+        return {"walls_J": walls, "bed_gain_J": gain, "outflow_J": self.outflow_J,
+                "residual_relative": (walls - gain - self.outflow_J) / scale}
 
     def _energies(self) -> np.ndarray:
         rep = self.sim.heat.wall_report()
         return np.array([rep[n]["energy_J"] for n in self.tube_names])
 
-    def on_discharge(self, ids) -> None:
+    def on_discharge(self, ids, mass) -> None:
         """Record the temperatures of the particles just discharged (their slots are not yet reused)."""
         t = self.sim.temperatures()[np.asarray(ids, int)]
+        self.outflow_J += float(np.sum(np.asarray(mass, np.float64) * self.c_p * (t - self.t_in)))
         self.outlet += t.tolist()
         self.outlet_all += t.tolist()
 
@@ -209,6 +242,7 @@ class ThermalSensors:
                            "p90_C": float(np.percentile(out, 90)) - CELSIUS if len(out) else None},
             "bed_mean_temperature_C": stat("T_bed_mean_C"),
             "heat_passes": self.sim.heat.passes,
+            "energy_balance": self.energy_balance(),
             "note": ("h from a run of a few simulated seconds is the short-contact-time value: the bed's "
                      "residence time at the tubes in a real unit is far longer"),
         }
@@ -218,7 +252,10 @@ class ThermalSensors:
         """The fixed colour scale of temperature frames [°C]: inlet to the hottest fixed tube (or
         inlet + 50 K when no tube has a fixed temperature), so frames of a GIF compare."""
         lo = self.th.inlet_temperature_C
+        if self.th.frame_max_C is not None:
+            return (min(lo, self.th.frame_max_C), max(lo, self.th.frame_max_C) if self.th.frame_max_C != lo else lo + 1)
         fixed = [v - CELSIUS for c, v in self.th.tube_conditions_for(len(self.g.tubes)) if c == "temperature"]
+        # inlet .. the hottest tube: frames of a GIF compare
         hi = max(fixed) if fixed else lo + 50.0
         return (min(lo, hi), max(lo, hi) if hi != lo else lo + 1.0)
 
