@@ -140,10 +140,12 @@ def _floats(text: str, what: str) -> list[float]:
 
 def _sweep(cases, out: Path, quiet: bool):
     from sweeps.design import run_cases
+    from sweeps.thermal import sweep_text
 
     rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
     for r in rows:
-        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s")
+        heat = sweep_text(r)  # empty without heat transfer
+        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s{heat}")
     typer.echo(f"summary: {out / 'sweep.csv'}")
     return rows
 

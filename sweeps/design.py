@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from sweeps.config import RunConfig
+from sweeps.thermal import SWEEP_COLUMNS, sweep_row
 
 COLUMNS = [
     "case", "geometry", "outlet_width_mm", "tubes", "status", "mass_flow_gps", "mass_flow_err_gps",
     "particles", "packing_fraction", "stagnant_fraction",
     *[f"v_{a}_{layer}_mm_s" for a in "abcd" for layer in ("wall", "bulk")],
-    "steady_start_s", "wall_time_s", "gif",
+    "steady_start_s", "wall_time_s", "gif", *SWEEP_COLUMNS,
 ]
 
 
@@ -48,6 +49,7 @@ def _row(case: Case, summary: dict, folder: Path) -> dict:
     for a in "abcd":
         for layer in ("wall", "bulk"):
             row[f"v_{a}_{layer}_mm_s"] = areas.get(a, {}).get(layer, {}).get("mean", np.nan)
+    row.update(sweep_row(summary))
     return row
 
 

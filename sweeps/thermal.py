@@ -224,6 +224,10 @@ class ThermalSensors:
             return {"mean": m, "stderr": e, "samples": len(vals)}
 
         out = np.array(self.outlet_all)
+        duty = stat("duty_W")
+        stagnant = stat("stagnant_fraction")
+        score = (duty["mean"] / self.g.height * (1.0 - stagnant["mean"])
+                 if duty["mean"] is not None and stagnant["mean"] is not None else None)
         tubes = {n: {"condition": c, "duty_W": stat(f"duty_{n}_W"), "h_W_m2K": stat(f"h_{n}_W_m2K"),
                      "surface_temperature_C": stat(f"T_{n}_C"), "area_m2": a}
                  for n, (c, _), a in zip(self.tube_names, self.th.tube_conditions_for(len(self.g.tubes)),
@@ -231,8 +235,10 @@ class ThermalSensors:
         return {
             "window_start_s": window_start_s,
             "inlet_temperature_C": self.th.inlet_temperature_C,
-            "duty_W": stat("duty_W"),
+            "duty_W": duty,
             "tubes": tubes,
+            # duty per metre of rig height, weighted by the moving fraction of the bed (1 − stagnant)
+            "design_score_W_m": score,
             "outlet_temperature_C": stat("T_out_mean_C"),
             "outlet_spread_C": stat("T_out_std_C"),
             "outlet_all": {"n": int(len(out)),
@@ -287,3 +293,31 @@ def summary_lines(th: dict) -> list[str]:
         out.append(f"{name}: {fmt(t['duty_W'], 'W', 2)}, h {fmt(t['h_W_m2K'], 'W/m²K')}")
     out.append(f"outlet {fmt(th['outlet_temperature_C'], '°C', 2)}, spread (std) {fmt(th['outlet_spread_C'], 'K', 2)}")
     return out
+
+
+#: sweep.csv columns of a thermal run (empty for a run without heat transfer)
+SWEEP_COLUMNS = ["duty_W", "duty_err_W", "h_mean_W_m2K", "T_out_mean_C", "T_out_std_C", "design_score_W_m"]
+
+
+def sweep_row(summary: dict) -> dict:
+    """The thermal columns of a sweep row from a run's summary."""
+    th = summary.get("thermal")
+    if not th:
+        return dict.fromkeys(SWEEP_COLUMNS, np.nan)
+    hs = [t["h_W_m2K"]["mean"] for t in th["tubes"].values() if t["h_W_m2K"]["mean"] is not None]
+
+    def val(x):
+        return np.nan if x is None else x
+
+    return {"duty_W": val(th["duty_W"]["mean"]), "duty_err_W": val(th["duty_W"]["stderr"]),
+            "h_mean_W_m2K": float(np.mean(hs)) if hs else np.nan,
+            "T_out_mean_C": val(th["outlet_all"]["mean_C"]), "T_out_std_C": val(th["outlet_all"]["std_C"]),
+            "design_score_W_m": val(th.get("design_score_W_m"))}
+
+
+def sweep_text(row: dict) -> str:
+    """", duty … W, h … W/m²K, outlet … °C" for a sweep row of a thermal run; "" otherwise."""
+    d = row.get("duty_W", np.nan)
+    if d is None or not np.isfinite(d):
+        return ""
+    return f", duty {d:.2f} W, h {row['h_mean_W_m2K']:.0f} W/m²K, outlet {row['T_out_mean_C']:.2f} °C"
