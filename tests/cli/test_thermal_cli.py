@@ -63,3 +63,21 @@ def test_each_tube_its_own_condition():
     cfg = load_config(overrides={"thermal": {"tube_conditions": ["temperature", "flux"],
                                              "tube_values": [100.0, 500.0]}})
     assert cfg.thermal.tube_conditions_for(2) == [("temperature", 373.15), ("flux", 500.0)]
+
+
+def test_sweep_row_reads_the_thermal_summary_and_is_empty_without_it():
+    import math
+
+    from sweeps.thermal import SWEEP_COLUMNS, sweep_row, sweep_text
+
+    stat = {"mean": 4.0, "stderr": 0.5, "samples": 10}
+    th = {"duty_W": {"mean": 9.0, "stderr": 0.2, "samples": 10},
+          "tubes": {"tube0": {"h_W_m2K": {"mean": 40.0}}, "tube1": {"h_W_m2K": {"mean": 50.0}}},
+          "outlet_all": {"mean_C": 21.0, "std_C": 0.5}, "design_score_W_m": 60.0, "x": stat}
+    row = sweep_row({"thermal": th})
+    assert row == {"duty_W": 9.0, "duty_err_W": 0.2, "h_mean_W_m2K": 45.0, "T_out_mean_C": 21.0,
+                   "T_out_std_C": 0.5, "design_score_W_m": 60.0}
+    assert "duty 9.00 W" in sweep_text(row)
+    empty = sweep_row({})
+    assert list(empty) == SWEEP_COLUMNS and all(math.isnan(v) for v in empty.values())
+    assert sweep_text(empty) == ""
