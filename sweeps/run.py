@@ -708,7 +708,8 @@ class ExchangerRun:
                    "rng": self.rng.bit_generator.state,
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
                    "interval_mass": self._interval_mass,
-                   "last_sample_t": None if self.last_sample is None else self.last_sample.t}
+                   "last_sample_t": None if self.last_sample is None else self.last_sample.t,
+                   "thermal": None if self.thermal is None else self.thermal.state()}
         last = {}
         if self.last_sample is not None:
             # the next sample's displacement velocities and mass flow span the resume
@@ -749,6 +750,8 @@ class ExchangerRun:
             self.last_sample = Sample(h["last_sample_t"], x["last_position"], x["last_generation"],
                                       x["last_active"].astype(bool))
         self.rng.bit_generator.state = h["rng"]
+        if self.thermal is not None and h.get("thermal") is not None:
+            self.thermal.restore(h["thermal"])
         if h["fill_state"] is not None:
             self.fill_state = h["fill_state"]
         self.timings.update(h["timings"])

@@ -154,6 +154,17 @@ class ThermalSensors:
         self.opened = (self._walls_heat(), self._bed_heat())
         self.outflow_J = 0.0
 
+    def state(self) -> dict:
+        """What a checkpoint keeps of the sensors (plain JSON types)."""
+        return {"last_t": self.last_t, "last_energy": self.last_energy.tolist(), "outlet": self.outlet,
+                "outlet_all": self.outlet_all, "opened": self.opened, "outflow_J": self.outflow_J}
+
+    def restore(self, st: dict) -> None:
+        self.last_t, self.last_energy = st["last_t"], np.array(st["last_energy"])
+        self.outlet, self.outlet_all = list(st["outlet"]), list(st["outlet_all"])
+        self.opened = None if st["opened"] is None else tuple(st["opened"])
+        self.outflow_J = st["outflow_J"]
+
     def energy_balance(self) -> dict | None:
         """Heat from the walls since the opening = the bed's gain + the heat carried out (relative to the
         inlet temperature); the residual is round-off when the bookkeeping is right."""

@@ -38,6 +38,13 @@ def test_thermal_run_writes_temperature_gif_and_duty(tmp_path):
         assert col in rows[0]
     frames = iio.imread(out / "temperature.gif", index=None)
     assert frames.shape[0] >= 3
+    # resumed from its checkpoint, the run's energy books stay closed
+    res = runner.invoke(app, ["run", "--resume", str(out), "--duration", "0.4", "--quiet"])
+    assert res.exit_code == 0, res.output
+    th2 = json.loads((out / "summary.json").read_text())["thermal"]
+    assert th2["energy_balance"]["walls_J"] > bal["walls_J"]
+    assert abs(th2["energy_balance"]["residual_relative"]) < 1e-6
+    assert th2["outlet_all"]["n"] >= th["outlet_all"]["n"]
 
 
 @pytest.mark.parametrize("thermal, message", [
