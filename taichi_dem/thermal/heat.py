@@ -18,13 +18,13 @@ The pair lists hold every pair within the Verlet skin at the last build; gaps wi
 import numpy as np
 import taichi as ti
 
-from taichi_dem.errors import SimulationError
+from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.neighbors import WALL_KEY
 from taichi_dem.thermal import get_law
 from taichi_dem.thermal.model import WALL_MODES, ThermalModel, pair_row
 from taichi_dem.thermal.params import heat_params_type
 
-ADIABATIC, FIXED_T, FIXED_FLUX = (WALL_MODES.index(m) for m in WALL_MODES)
+ADIABATIC, FIXED_T, FIXED_FLUX = (WALL_MODES.index(m) for m in WALL_MODES)  # wall_mode values
 
 
 def wall_area(wall) -> float | None:
@@ -88,7 +88,7 @@ class HeatTransfer:
         by_name = {n: k for k, n in enumerate(walls.names)}
         for w in model.walls:
             if w.wall not in by_name:
-                raise SimulationError(f"WallHeat({w.wall!r}): no wall of that name; walls: {walls.names}")
+                raise ConfigError(f"WallHeat({w.wall!r}): no wall of that name; walls: {walls.names}")
             k = by_name[w.wall]
             self.wall_mode[k] = WALL_MODES.index(w.mode)
             if w.mode == "temperature":
@@ -96,7 +96,7 @@ class HeatTransfer:
             elif w.mode == "flux":
                 area = wall_area(walls.ordered[k])
                 if area is None:
-                    raise SimulationError(f"WallHeat({w.wall!r}): a fixed flux needs a wall of finite area "
+                    raise ConfigError(f"WallHeat({w.wall!r}): a fixed flux needs a wall of finite area "
                                           "(a cylinder or a bounded plane)")
                 self.wall_power[k] = w.value * area
         self.any_flux = any(w.mode == "flux" for w in model.walls)
@@ -244,7 +244,7 @@ class HeatTransfer:
         idx = np.asarray(idx, np.int32).reshape(-1)
         val = np.broadcast_to(np.asarray(value, np.float64), idx.shape).copy()
         if not np.all(val > 0):
-            raise SimulationError("particle temperatures must be > 0 K")
+            raise ConfigError("particle temperatures must be > 0 K")
         if len(idx):
             self._set(idx, val)
 

@@ -59,7 +59,7 @@ def test_missing_properties_and_unknown_walls_are_refused():
     with pytest.raises(ConfigError, match="no ThermalProperties for materials"):
         Simulation(materials(1e6), interactions(), capacity=2,
                    thermal=ThermalModel([ThermalProperties("glass", 1.0, 800.0)]))
-    with pytest.raises(SimulationError, match="no wall of that name"):
+    with pytest.raises(ConfigError, match="no wall of that name"):
         Simulation(materials(1e6), interactions(), capacity=2, thermal=thermal(walls=[WallHeat("roof", "adiabatic")]))
     with pytest.raises(ConfigError, match="mode must be one of"):
         WallHeat("floor", "cold")
