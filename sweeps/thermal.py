@@ -22,6 +22,9 @@ from taichi_dem.errors import ConfigError
 
 CELSIUS = 273.15
 CONDITIONS = ("temperature", "flux", "adiabatic")
+#: names in taichi_dem.thermal's registries (kept here so loading a config does not import Taichi)
+CONTACT_MODELS = ("batchelor_obrien", "none")
+GAS_MODELS = ("column", "isothermal", "none")
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -63,6 +66,11 @@ class ThermalSection:
     def __post_init__(self):
         _check(self.tube_condition in CONDITIONS,
                f"thermal.tube_condition must be one of {list(CONDITIONS)}, got {self.tube_condition!r}")
+        _check(self.contact_model in CONTACT_MODELS,
+               f"thermal.contact_model must be one of {list(CONTACT_MODELS)}, got {self.contact_model!r}")
+        _check(self.gas_model in GAS_MODELS,
+               f"thermal.gas_model must be one of {list(GAS_MODELS)}, got {self.gas_model!r}")
+        _check(self.radiation == "none", f"thermal.radiation must be 'none' (not modelled), got {self.radiation!r}")
         _check(self.walls in ("adiabatic", "temperature"),
                f"thermal.walls must be 'adiabatic' or 'temperature', got {self.walls!r}")
         for k in ("inlet_temperature_C", "tube_temperature_C", "wall_temperature_C"):

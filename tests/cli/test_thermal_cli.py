@@ -54,6 +54,8 @@ def test_thermal_run_writes_temperature_gif_and_duty(tmp_path):
     ({"particle_conductivity_W_mK": 0.0}, "particle_conductivity_W_mK"),
     ({"interval_steps": 0}, "interval_steps"),
     ({"tube_conditions": ["temperature", "boil"]}, "tube_conditions"),
+    ({"gas_model": "vargas"}, "gas_model"),
+    ({"radiation": "grey"}, "radiation"),
 ])
 def test_bad_thermal_config_is_refused_naming_the_key(thermal, message):
     with pytest.raises(ConfigError, match=message):

@@ -65,6 +65,13 @@ def test_missing_properties_and_unknown_walls_are_refused():
         WallHeat("floor", "cold")
 
 
+def test_config_names_match_the_registries():
+    from sweeps.thermal import CONTACT_MODELS, GAS_MODELS
+    from taichi_dem.thermal import CONTACT, GAS
+
+    assert set(CONTACT_MODELS) == set(CONTACT) and set(GAS_MODELS) == set(GAS)
+
+
 def test_an_unstable_heat_step_stops_with_a_message():
     sim, _ = bed(thermal(c_glass=1e-9, interval=5))
     with pytest.raises(SimulationError, match="lower ThermalModel.interval"):
