@@ -25,6 +25,13 @@ GeomOpt = Annotated[str | None, typer.Option("--geometry", "-g", help="Geometry 
 DurOpt = Annotated[float | None, typer.Option("--duration", help="Discharge time to simulate [s].")]
 SettleOpt = Annotated[float | None, typer.Option("--settle", help="Fill/settle time before opening [s].")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+JobsOpt = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Runs side by side in a local process pool, "
+                                      "each on its share of the cores.")]
+SchedOpt = Annotated[str | None, typer.Option("--scheduler", help="Address of a Dask distributed scheduler "
+                                              "(tcp://host:8786): one run per task on its workers.")]
+StoreOpt = Annotated[Path | None, typer.Option("--store", help="Run store folder (default: the user's cache, "
+                                               "~/.cache/tdem/runs).")]
+NoStoreOpt = Annotated[bool, typer.Option("--no-store", help="Neither read nor write the run store.")]
 
 
 def _default_out(kind: str) -> Path:
@@ -138,11 +145,21 @@ def _floats(text: str, what: str) -> list[float]:
     return vals
 
 
-def _sweep(cases, out: Path, quiet: bool):
+def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None = None, store: Path | None = None,
+           no_store: bool = False):
     from sweeps.design import run_cases
+    from sweeps.executors import make_executor
+    from sweeps.store import open_store
     from sweeps.thermal import sweep_text
 
-    rows = run_cases(cases, out, progress=not quiet, log=typer.echo)
+    try:
+        rows = run_cases(cases, out, progress=not quiet, log=typer.echo,
+                         executor=make_executor(jobs, scheduler), store=open_store(False if no_store else store))
+    except ValueError as e:  # an unreachable scheduler
+        _fail(str(e))
+    except KeyboardInterrupt:
+        typer.secho(f"sweep interrupted: the finished runs are in {out / 'sweep.csv'} and the store", err=True)
+        raise typer.Exit(130) from None
     for r in rows:
         heat = sweep_text(r)  # empty without heat transfer
         typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s{heat}")
@@ -154,7 +171,8 @@ def _sweep(cases, out: Path, quiet: bool):
 def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet widths in mm, e.g. 6,8.8,12,16")],
                  config: ConfigOpt = None, geometry: GeomOpt = None, duration: DurOpt = None,
                  settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
-                 quiet: QuietOpt = False):
+                 quiet: QuietOpt = False, jobs: JobsOpt = 1, scheduler: SchedOpt = None, store: StoreOpt = None,
+                 no_store: NoStoreOpt = False):
     """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
     from sweeps.design import beverloo_report, outlet_cases
     from taichi_dem.errors import ConfigError
@@ -169,7 +187,7 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
             load_geometry(c.cfg)  # refuse bad widths before any run
     except (ConfigError, ValueError) as e:
         _fail(str(e))
-    rows = _sweep(cases, out, quiet)
+    rows = _sweep(cases, out, quiet, jobs, scheduler, store, no_store)
     fit = beverloo_report(rows, base)
     (out / "beverloo.json").write_text(json.dumps(fit, indent=2))
     if fit["ok"]:
@@ -184,7 +202,8 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
 @sweep_app.command("tubes")
 def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="Geometry presets, e.g. seed,inline")],
                 config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
-                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False):
+                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False, jobs: JobsOpt = 1,
+                scheduler: SchedOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Tube-arrangement sweep over geometry presets."""
     from sweeps.design import tube_cases
     from taichi_dem.errors import ConfigError
@@ -199,7 +218,7 @@ def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="
         base = _config(config, None, arch, seed, duration, settle)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         _fail(str(e))
-    _sweep(tube_cases(base, names), out, quiet)
+    _sweep(tube_cases(base, names), out, quiet, jobs, scheduler, store, no_store)
 
 
 @app.command()
@@ -260,6 +279,12 @@ def _names(text: str | None) -> list[str] | None:
     return [t.strip() for t in text.split(",") if t.strip()] if text else None
 
 
+def _run_store(store: Path | None, no_store: bool):
+    from sweeps.store import open_store
+
+    return open_store(False if no_store else store)
+
+
 def _data_command(fn, out: Path, **kw):
     try:
         typer.echo(fn(out=out, **kw))
@@ -271,24 +296,26 @@ def _data_command(fn, out: Path, **kw):
 @app.command()
 def validate(data: Annotated[str, typer.Argument(help="Measurement set (TOML path or name in assets/data)")],
              model: ModelOpt = None, observables: ObsOpt = None, size: SizeOpt = "full", out: OutOpt = None,
-             seed: SeedOpt = None):
+             seed: SeedOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Run the model through every virtual experiment the data needs: measured vs predicted, z-scores."""
     from sweeps.studies.commands import cmd_validate
 
     _data_command(cmd_validate, out or _default_out("validate"), data=data, model=model, size=size,
-                  seed=seed or 0, observables=_names(observables))
+                  seed=seed or 0, observables=_names(observables), store=_run_store(store, no_store))
 
 
 @app.command()
 def calibrate(data: Annotated[str, typer.Argument(help="Measurement set")],
               params: Annotated[str, typer.Option("--params", help="Parameters to fit, e.g. all.rolling_friction")],
               observables: ObsOpt = None, budget: Annotated[int, typer.Option("--budget", help="Max model runs")] = 12,
-              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None):
+              model: ModelOpt = None, size: SizeOpt = "full", out: OutOpt = None, seed: SeedOpt = None,
+              store: StoreOpt = None, no_store: NoStoreOpt = False):
     """Fit model parameters to measured observables (derivative-free, within a run budget)."""
     from sweeps.studies.commands import cmd_calibrate
 
     _data_command(cmd_calibrate, out or _default_out("calibrate"), data=data, params=_names(params),
-                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0)
+                  observables=_names(observables), budget=budget, model=model, size=size, seed=seed or 0,
+                  store=_run_store(store, no_store))
 
 
 @app.command()
@@ -308,20 +335,23 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
                  "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
              controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
              strength: Annotated[list[float] | None, typer.Option(
-                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None):
+                 "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
+             store: StoreOpt = None, no_store: NoStoreOpt = False):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
 
     if self_test:
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
-                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)))
+                      margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)),
+                      store=_run_store(store, no_store))
         return
     if data is None:
         _fail("diagnose needs a measurement set (or --self-test)")
     _data_command(cmd_diagnose, out or _default_out("diagnose"), data=data, model=model, size=size,
                   seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
-                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations)
+                  design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
+                  store=_run_store(store, no_store))
 
 
 @app.command()

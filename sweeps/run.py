@@ -154,6 +154,7 @@ class ExchangerRun:
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
                               domain=self.domain, check_interval=200, execution=cfg.run.execution,
+                              chunks=cfg.run.chunks,
                               thermal=thermal_model(cfg, self.g, [w.name for w in self.walls]))
         self.thermal = None if self.sim.heat is None else ThermalSensors(self.sim, self.g, cfg.thermal)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
