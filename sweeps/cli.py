@@ -66,6 +66,11 @@ def _print_summary(s: dict, out: Path) -> None:
     typer.echo(line)
     for a, v in st.get("area_velocity_mm_s", {}).items():
         typer.echo(f"  area {a}: wall {v['wall']['mean']:.2f} mm/s, bulk {v['bulk']['mean']:.2f} mm/s")
+    if "thermal" in s:
+        from sweeps.thermal import summary_lines
+
+        for text in summary_lines(s["thermal"]):
+            typer.echo(f"  {text}")
     if s.get("message"):
         typer.echo(f"  {s['message']}")
     typer.echo(f"outputs in {out}")
@@ -104,10 +109,15 @@ def _run_one(cfg, out: Path, quiet: bool, resume: bool = False, runner=None) -> 
 
 @app.command()
 def demo(out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None, duration: DurOpt = 2.5,
-         quiet: QuietOpt = False):
+         quiet: QuietOpt = False,
+         thermal: Annotated[bool, typer.Option("--thermal", help="Heat the bed from the tubes (150 °C tubes, "
+                                               "20 °C inlet): temperature.gif and the heat duty.")] = False):
     """Main job: a small exchanger (preset "mini") filled, then discharged with recycling, to GIF + CSV."""
     out = out or _default_out("demo")
     cfg = _config(None, geometry="mini", arch=arch, seed=seed, duration=duration, settle=0.5)
+    if thermal:
+        # a few seconds heat the first layers by a few kelvin: a colour scale that shows them
+        cfg = cfg.replace(thermal={"enabled": True, "frame_max_C": 30.0})
     _run_one(cfg, out, quiet)
 
 
@@ -200,6 +210,7 @@ def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None =
     from sweeps.design import run_cases
     from sweeps.executors import make_executor
     from sweeps.store import open_store
+    from sweeps.thermal import sweep_text
 
     try:
         rows = run_cases(cases, out, progress=not quiet, log=typer.echo,
@@ -210,7 +221,8 @@ def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None =
         typer.secho(f"sweep interrupted: the finished runs are in {out / 'sweep.csv'} and the store", err=True)
         raise typer.Exit(130) from None
     for r in rows:
-        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s")
+        heat = sweep_text(r)  # empty without heat transfer
+        typer.echo(f"  {r['case']}: {r['status']}, {r['mass_flow_gps']:.1f} ± {r['mass_flow_err_gps']:.1f} g/s{heat}")
     typer.echo(f"summary: {out / 'sweep.csv'}")
     return rows
 
@@ -280,7 +292,9 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
           precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
           json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
           execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
-          arch: ArchOpt = None):
+          arch: ArchOpt = None,
+          thermal: Annotated[bool, typer.Option("--thermal", help="Heat transfer on ([thermal] defaults); the "
+                                                "exchanger cases then time the heat passes too.")] = False):
     """Benchmark standard cases (fixed seeds); times only simulation steps."""
     from rich.console import Console
     from rich.table import Table
@@ -298,7 +312,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
                                        arch=arch or "cpu", threads=threads, precision=precision, execution=execution)
         else:
             results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision,
-                                             execution=execution))
+                                             execution=execution, thermal=thermal))
     t = Table(title="tdem bench")
     for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
                 "threads", "mass flow g/s", "wall s/sim s"):

@@ -27,6 +27,7 @@ import geometry as geo
 from sweeps import frames as run_frames
 from sweeps.config import RunConfig, to_toml
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
+from sweeps.thermal import ThermalSensors, thermal_model
 from sweeps.vtk_series import VtkSeries
 from taichi_dem import __version__
 from taichi_dem.errors import ConfigError, SimulationError
@@ -157,7 +158,9 @@ class ExchangerRun:
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
                               domain=self.domain, check_interval=200, execution=cfg.run.execution,
-                              chunks=cfg.run.chunks)
+                              chunks=cfg.run.chunks,
+                              thermal=thermal_model(cfg, self.g, [w.name for w in self.walls]))
+        self.thermal = None if self.sim.heat is None else ThermalSensors(self.sim, self.g, cfg.thermal)
         self.areas = [AreaBox(k, b.x0, b.x1, b.z0, b.z1) for k, b in sorted(geo.velocity_areas(self.g).items())]
         self.bookkeeping = RunState()
         self.bookkeeping.t_insert = np.zeros(self.capacity)
@@ -307,6 +310,8 @@ class ExchangerRun:
         self.bookkeeping.t_open = self.sim.time
         self.bookkeeping.last_discharge_t = self.sim.time
         self.bookkeeping.phase = "discharge"
+        if self.thermal is not None:
+            self.thermal.on_open()
 
     def _top_up(self, rounds: int = 8, settle_s: float = 0.04):
         """Fill the top layer until the bed reaches the rim (a settled lattice can end below it,
@@ -501,6 +506,8 @@ class ExchangerRun:
         st.residence_recycled += res[st.recycled[ids]].tolist()
         st.pending += len(ids)
         self._interval_mass += float(mass.sum())
+        if self.thermal is not None:
+            self.thermal.on_discharge(ids, mass)
 
     def recycle(self):
         """Re-insert the discharged particles at the top (``run.recycle``), as many as fit."""
@@ -559,6 +566,8 @@ class ExchangerRun:
             row[f"v_{k}_bulk_mm_s"] = vb
         speed = np.linalg.norm(vel, axis=1)
         row["stagnant_fraction"] = float(np.mean(speed < 5e-4)) if len(speed) else np.nan
+        if self.thermal is not None:
+            row.update(self.thermal.row())
         row["wall_time_s"] = round(_time.perf_counter() - self._t_start, 3)
         self.rows.append(row)
         if self._csv is None:
@@ -602,6 +611,8 @@ class ExchangerRun:
         colors, self._recorder.colorbar = self.frame_colors(self.cfg.output.color_by, s["tag"][a], s["velocity"][a])
         cap = f"t = {self.sim.time:.2f} s  N = {int(a.sum()):,}  Q = {self.mean_mass_flow_gps():.1f} g/s"
         self._recorder.capture(s["position"][a], s["radius"][a], colors, caption=cap)
+        if self.thermal is not None:
+            self._recorder_T.capture(s["position"][a], s["radius"][a], self.thermal.colors(a), caption=cap)
 
     def _ensure_recorder(self):
         from taichi_dem import render
@@ -615,6 +626,9 @@ class ExchangerRun:
             frames_dir = run_frames.frames_dir(self.out, self.cfg.output.save_pngs)  # kept as they go, for resumes
             self._recorder = render.FrameRecorder(front, side, tubes=[(t.x, t.z, t.radius) for t in self.g.tubes],
                                                   segments_front=seg_f, segments_side=seg_s, frames_dir=frames_dir)
+            if self.thermal is not None:
+                self._recorder_T = self.thermal.recorder(front, side, [(t.x, t.z, t.radius) for t in self.g.tubes],
+                                                         seg_f, seg_s)
 
     def _restore_outputs(self, frames: int | None) -> None:
         """A resumed run continues the frames of its GIF and its VTK series from the checkpoint's time."""
@@ -731,6 +745,8 @@ class ExchangerRun:
             gif = self.out / "flow.gif"
             self._recorder.save_gif(gif, fps=GIF_FPS)
             run_frames.drop_cache(self.out)
+            if self.thermal is not None:
+                self._recorder_T.save_gif(self.out / "temperature.gif", fps=GIF_FPS)
         ckpt = None
         try:
             ckpt = self.checkpoint()
@@ -772,6 +788,10 @@ class ExchangerRun:
             "real_time_factor": self.real_time_factor(),
             **self.summary_extra,
         }
+        if self.thermal is not None:
+            steady = summary["steady"]
+            summary["thermal"] = self.thermal.summary(self.rows, steady.get("start_s"))
+            summary["outputs"]["temperature_gif"] = "temperature.gif" if gif else None
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
         return summary
 
@@ -794,7 +814,8 @@ class ExchangerRun:
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
                    "interval_mass": self._interval_mass,
                    "frames": 0 if self._recorder is None else self._recorder.count,
-                   "last_sample_t": None if self.last_sample is None else self.last_sample.t}
+                   "last_sample_t": None if self.last_sample is None else self.last_sample.t,
+                   "thermal": None if self.thermal is None else self.thermal.state()}
         last = {}
         if self.last_sample is not None:
             # the next sample's displacement velocities and mass flow span the resume
@@ -835,6 +856,8 @@ class ExchangerRun:
             self.last_sample = Sample(h["last_sample_t"], x["last_position"], x["last_generation"],
                                       x["last_active"].astype(bool))
         self.rng.bit_generator.state = h["rng"]
+        if self.thermal is not None and h.get("thermal") is not None:
+            self.thermal.restore(h["thermal"])
         if h["fill_state"] is not None:
             self.fill_state = h["fill_state"]
         self.timings.update(h["timings"])
