@@ -141,8 +141,8 @@ def view(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annot
          duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None,
          seed: SeedOpt = None, quiet: QuietOpt = False,
          resume: Annotated[Path | None, typer.Option("--resume", help="Continue the run in this folder.")] = None,
-         color: Annotated[str | None, typer.Option("--color", help="First colour mode: band, speed (key c "
-                                                   "cycles).")] = None,
+         color: Annotated[str | None, typer.Option("--color", help="First colour mode: band, speed or, in a "
+                                                   "thermal run, temperature (key c cycles).")] = None,
          height_px: Annotated[int, typer.Option("--height-px", min=120, help="Height of the views [px].")] = 480,
          screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Write the last frame here (PNG).")
                                ] = None,

@@ -577,11 +577,17 @@ class ExchangerRun:
         """The box frames show [m]: the rig, with two particle radii below the slot and above the rim."""
         return (0.0, 0.0, -2 * self.r_max), (self.g.width, self.g.depth, self.g.height + 2 * self.r_max)
 
-    def frame_colors(self, color_by: str, tag, velocity):
-        """Particle colours of a frame, by dyed layer (``"band"``) or by speed on the fixed scale
-        (``"speed"``), and the colour bar that goes with them ``(vmin, vmax, label)`` or None."""
+    def frame_colors(self, color_by: str, tag, velocity, active=None):
+        """Particle colours of a frame, by dyed layer (``"band"``), by speed on the fixed scale
+        (``"speed"``) or, in a thermal run, by temperature on the inlet-to-tube scale (``"temperature"``,
+        of the slots ``active``), and the colour bar that goes with them ``(vmin, vmax, label)`` or None."""
         from taichi_dem import render
 
+        if color_by == "temperature":
+            if self.thermal is None:
+                raise ValueError("color_by 'temperature' needs a thermal run ([thermal] enabled = true)")
+            lo, hi = self.thermal.scale_C()
+            return self.thermal.colors(active), (lo, hi, "temperature [°C]")
         if color_by == "speed":
             colors, _ = render.colors_by_speed(1e3 * np.linalg.norm(velocity, axis=1), vmax=SPEED_SCALE_MM_S)
             return colors, (0.0, SPEED_SCALE_MM_S, "speed [mm/s]")

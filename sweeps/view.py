@@ -57,7 +57,8 @@ def display_problem() -> str | None:
     return None
 
 
-#: colour modes, in the order key c cycles them (those of ExchangerRun.frame_colors)
+#: colour modes, in the order key c cycles them (those of ExchangerRun.frame_colors; a thermal run adds
+#: "temperature")
 COLOR_MODES = ("band", "speed")
 
 
@@ -85,7 +86,7 @@ class LiveView:
         seg_f, seg_s = run.wall_outlines()
         self.recorder = render.FrameRecorder(self.front, self.side, tubes=[(t.x, t.z, t.radius) for t in run.g.tubes],
                                              segments_front=seg_f, segments_side=seg_s, keep=False)
-        self.modes = COLOR_MODES
+        self.modes = COLOR_MODES + (("temperature",) if run.thermal is not None else ())
         self.mode = color_by or run.cfg.output.color_by
         if self.mode not in self.modes:
             raise ValueError(f"color_by must be one of {list(self.modes)}, got {self.mode!r}")
@@ -96,7 +97,8 @@ class LiveView:
         self.header_px = 46
         # the colour bar's panel, reserved in every mode so the window keeps its size
         probe = np.zeros((height_px, 1, 3), np.uint8)
-        self._bar_px = render.add_colorbar(probe, 0.0, 50.0, "speed [mm/s]").shape[1] - 1
+        self._bar_px = max(render.add_colorbar(probe, 0.0, 150.0, label).shape[1] - 1
+                           for label in ("speed [mm/s]", "temperature [°C]"))
         self.paused = False
         self.closed = False
         self.frames = 0
@@ -119,7 +121,7 @@ class LiveView:
         p = self.run.sim.particles
         tag = p.tag.to_numpy()[a] if self.mode == "band" else None
         vel = p.vel.to_numpy()[a] if self.mode == "speed" else None
-        return self.run.frame_colors(self.mode, tag, vel)
+        return self.run.frame_colors(self.mode, tag, vel, active=a)
 
     def header(self) -> str:
         run, sim = self.run, self.run.sim

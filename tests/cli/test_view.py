@@ -191,3 +191,40 @@ def test_view_without_display_says_so_in_one_line():
     assert len(lines) == 1 and "no display" in lines[0] and "`tdem run`" in lines[0]
     res = runner.invoke(app, ["view", "-g", "mini"], env={"DISPLAY": ":987"})
     assert res.exit_code == 1 and "no X server answers at DISPLAY=:987" in res.output
+
+
+def test_view_colours_a_thermal_run_by_temperature(tmp_path):
+    """A thermal run adds the colour mode "temperature" (key c cycles through it); its colours are the
+    particles' temperatures on the inlet-to-tube scale, so the particles nearest the hot tubes stand out."""
+    from sweeps.config import load_config
+    from sweeps.view import view_run
+
+    seen = {}
+
+    def script(view):
+        run = view.run
+        seen.setdefault("modes", view.modes)
+        if run.bookkeeping.phase == "discharge" and run.sim.time > run.bookkeeping.t_open + 0.05:
+            seen["view"] = view
+            return ["Escape"]
+        return []
+
+    (tmp_path / "coarse.toml").write_text(COARSE)
+    cfg = load_config(tmp_path / "coarse.toml",
+                      overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
+                                 "output": {"frame_interval_s": 0.0}, "thermal": {"enabled": True}})
+    view_run(cfg, tmp_path / "th", gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
+             height_px=HEIGHT_PX, color_by="temperature")
+    assert seen["modes"] == ("band", "speed", "temperature")
+    run = seen["view"].run
+    s = run.sim.state()
+    a = s["active"]
+    colors, bar = run.frame_colors("temperature", None, None, active=a)
+    assert bar[2] == "temperature [°C]" and bar[:2] == run.thermal.scale_C()
+    # the warmest particle's colour differs from the coldest's, and it sits at a tube
+    t = run.sim.temperatures()[a]
+    hot, cold = int(np.argmax(t)), int(np.argmin(t))
+    assert t[hot] > t[cold] and not np.array_equal(colors[hot], colors[cold])
+    pos, rad = s["position"][a][hot], s["radius"][a][hot]
+    gap = min(np.hypot(pos[0] - tb.x, pos[2] - tb.z) - tb.radius - rad for tb in run.g.tubes)
+    assert gap < 2 * rad
