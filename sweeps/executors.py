@@ -158,44 +158,49 @@ class Pool(Executor):
     def describe(self) -> str:
         return f"pool of {self.workers} processes × {self.threads} threads"
 
-    def run(self, jobs, on_done=None):
+    def _round(self, jobs, idx, workers, results, attempts, on_done) -> list[int]:
+        """Run ``jobs[idx]`` on one new pool of ``workers``; the indices whose pool broke under them."""
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
         from concurrent.futures.process import BrokenProcessPool
 
+        broken: list[int] = []
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                 initializer=_init_worker, initargs=(self.threads,))
+        try:
+            futs = {ex.submit(call, jobs[i], self.threads): i for i in idx}
+            for f in as_completed(futs):
+                i = futs[f]
+                try:
+                    o = f.result()
+                except BrokenProcessPool:
+                    broken.append(i)
+                    continue
+                o.attempts = attempts[i]
+                results[i] = o
+                if on_done:
+                    on_done(i, o)
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+        return sorted(broken)
+
+    def run(self, jobs, on_done=None):
         results: list[Outcome | None] = [None] * len(jobs)
         attempts = dict.fromkeys(range(len(jobs)), 1)
-        pending = list(range(len(jobs)))
-        while pending:
-            broken: list[int] = []
-            ex = ProcessPoolExecutor(max_workers=min(self.workers, len(pending)), mp_context=mp.get_context("spawn"),
-                                     initializer=_init_worker, initargs=(self.threads,))
-            try:
-                futs = {ex.submit(call, jobs[i], self.threads): i for i in pending}
-                for f in as_completed(futs):
-                    i = futs[f]
-                    try:
-                        o = f.result()
-                    except BrokenProcessPool:
-                        broken.append(i)
-                        continue
-                    o.attempts = attempts[i]
-                    results[i] = o
-                    if on_done:
-                        on_done(i, o)
-            finally:
-                ex.shutdown(wait=True, cancel_futures=True)
-            pending = []
-            for i in sorted(broken):
-                # a dead worker takes every job of its pool down with it: each is run again, on a new pool
+        broken = self._round(jobs, list(range(len(jobs))), min(self.workers, len(jobs)), results, attempts, on_done)
+        # a dead worker takes every job of its pool down with it, and which job killed it is not known: each
+        # is run again alone, so that only a job's own deaths count against its retries
+        for i in broken:
+            while True:
                 if attempts[i] > self.retries:
                     results[i] = Outcome(jobs[i].name, False, error="lost: its worker process died "
                                          f"{attempts[i]} times", lost=True, attempts=attempts[i])
                     if on_done:
                         on_done(i, results[i])
-                else:
-                    attempts[i] += 1
-                    pending.append(i)
+                    break
+                attempts[i] += 1
+                if not self._round(jobs, [i], 1, results, attempts, on_done):
+                    break
         return results
 
 

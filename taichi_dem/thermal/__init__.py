@@ -5,7 +5,7 @@ Two registries, as for the contact laws (:mod:`taichi_dem.contact`):
 * ``CONTACT``: conduction through the solid contact spot, ``f(delta, r_star, p) → G_c`` [W/K];
 * ``GAS``: conduction through the gas gap, ``f(gap, big_r, sides, t_gas, p) → G_g`` [W/K].
 
-``p`` is a :func:`taichi_dem.thermal.params.heat_params_type` struct of the material pair (or of the
+``p`` is a :func:`taichi_dem.thermal.pair_constants.heat_params_type` struct of the material pair (or of the
 particle material and a wall's material). The heat pass (:mod:`taichi_dem.thermal.heat`) runs as its
 own kernel over the engine's pair lists and wall entries after the force step, every
 ``ThermalModel.interval`` steps, so the flow step's kernels are the same with heat transfer off.

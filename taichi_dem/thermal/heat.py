@@ -22,7 +22,7 @@ from taichi_dem.errors import ConfigError, SimulationError
 from taichi_dem.neighbors import WALL_KEY
 from taichi_dem.thermal import get_law
 from taichi_dem.thermal.model import WALL_MODES, ThermalModel, pair_row
-from taichi_dem.thermal.params import heat_params_type
+from taichi_dem.thermal.pair_constants import heat_params_type
 
 ADIABATIC, FIXED_T, FIXED_FLUX = (WALL_MODES.index(m) for m in WALL_MODES)  # wall_mode values
 

@@ -155,7 +155,7 @@ class ThermalModel:
 def pair_row(mi: Material, mj: Material, ti_: ThermalProperties, tj: ThermalProperties, gas: Gas,
              wall: bool) -> dict[str, float]:
     """The heat constants of a particle of (mi, ti_) touching a particle (``wall`` False) or a wall of
-    (mj, tj) (see :func:`taichi_dem.thermal.params.heat_params_type`)."""
+    (mj, tj) (see :func:`taichi_dem.thermal.pair_constants.heat_params_type`)."""
     ki, kj = ti_.conductivity, tj.conductivity
     e_sim = effective_youngs(mi, mj)
     real_i = Material(mi.name, mi.density, ti_.youngs_modulus_real or mi.youngs_modulus, mi.poisson)

@@ -89,7 +89,7 @@ def gas_law(gap, sides, t=350.0):
 
     from taichi_dem import runtime
     from taichi_dem.thermal import get_law
-    from taichi_dem.thermal.params import heat_params_type
+    from taichi_dem.thermal.pair_constants import heat_params_type
 
     runtime.ensure("cpu", "f64")
     law = get_law("gas", "column")
