@@ -207,14 +207,7 @@ class NeighborGrid:
         near = 0
         # most walls are far from most particles: the exact gap only inside the wall's reach box
         if all(p >= self.wall_lo[k]) and all(p <= self.wall_hi[k]):
-            d = -1.0
-            nv = ti.Vector([0.0, 0.0, 0.0])
-            if k < wl.n_planes:
-                d, nv = wl.plane_gap(k, p, r)
-            elif k < wl.n_planes + wl.n_cyl:
-                d, nv = wl.cylinder_gap(k - wl.n_planes, p, r)
-            else:
-                d, nv = wl.slot_gap(k - wl.n_planes - wl.n_cyl, p, r)
+            d, nv = wl.gap(k, p, r)
             # between builds no particle moves more than skin/2 and every gap is 1-Lipschitz in
             # position, so a wall beyond the reach cannot be touched before the next build
             near = ti.select(d > -self.reach_f[None], 1, 0)

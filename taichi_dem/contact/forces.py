@@ -76,14 +76,7 @@ class ContactForces:
         state = self.particles
         walls = self.walls
         wid = pool.key[e] + WALL_KEY
-        gap = -1.0
-        normal = ti.Vector([0.0, 0.0, 0.0])
-        if wid < walls.n_planes:  # wall ids: planes, cylinders, slots
-            gap, normal = walls.plane_gap(wid, pos_i, r_i)
-        elif wid < walls.n_planes + walls.n_cyl:
-            gap, normal = walls.cylinder_gap(wid - walls.n_planes, pos_i, r_i)
-        else:
-            gap, normal = walls.slot_gap(wid - walls.n_planes - walls.n_cyl, pos_i, r_i)
+        gap, normal = walls.gap(wid, pos_i, r_i)
         f = ti.Vector([0.0, 0.0, 0.0])
         t = ti.Vector([0.0, 0.0, 0.0])
         if gap > 0.0:

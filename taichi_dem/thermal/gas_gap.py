@@ -44,10 +44,9 @@ def gas_conductivity(t_gas, p):
 
 
 @ti.func
-def gas_gap_column(gap, big_r, sides, t_gas, p):
-    """Gas-gap conductance G_g [W/K] at surface gap ``gap`` [m] (≤ 0: touching, counted as 0) for
-    the equivalent radius ``big_r`` [m] (R of a sphere at a wall, 2R* for two spheres), ``sides`` n
-    (2 for two spheres, 1 for a wall) and gas temperature ``t_gas`` [K]. Zero beyond the fluid shells."""
+def _gas_gap(gap, big_r, sides, t_gas, p, w_solid):
+    """The column integral over the gas between the surfaces and the fluid shells, with solid column
+    resistance ``w_solid`` [m K/W]; zero beyond the shells."""
     s = ti.max(gap, 0.0)
     outer = (1.0 + p.layer) * big_r
     half = big_r + s / sides
@@ -56,10 +55,16 @@ def gas_gap_column(gap, big_r, sides, t_gas, p):
         k_g = gas_conductivity(t_gas, p)
         r_c2 = ti.min(outer * outer - half * half, big_r * big_r)
         u_c = ti.sqrt(ti.max(big_r * big_r - r_c2, 0.0))
-        a_coef = (sides * big_r + p.gap_min + s) / k_g
-        b_coef = sides / k_g - p.w_solid
-        g = column_integral(a_coef, b_coef, big_r, u_c)
+        g = column_integral((sides * big_r + p.gap_min + s) / k_g, sides / k_g - w_solid, big_r, u_c)
     return g
+
+
+@ti.func
+def gas_gap_column(gap, big_r, sides, t_gas, p):
+    """Gas-gap conductance G_g [W/K] at surface gap ``gap`` [m] (≤ 0: touching, counted as 0) for
+    the equivalent radius ``big_r`` [m] (R of a sphere at a wall, 2R* for two spheres), ``sides`` n
+    (2 for two spheres, 1 for a wall) and gas temperature ``t_gas`` [K]. Zero beyond the fluid shells."""
+    return _gas_gap(gap, big_r, sides, t_gas, p, p.w_solid)
 
 
 @ti.func
@@ -67,16 +72,7 @@ def gas_gap_isothermal(gap, big_r, sides, t_gas, p):
     """The same integral with isothermal solids (``w_s = 0``): for a sphere at a wall, touching, this
     is Schlünder's α_wp (VDI Heat Atlas) times π R². It leaves out the particle's own resistance,
     which a lumped particle temperature cannot carry elsewhere; the bounding case."""
-    s = ti.max(gap, 0.0)
-    outer = (1.0 + p.layer) * big_r
-    half = big_r + s / sides
-    g = ti.cast(0.0, ti.f64)
-    if half < outer:
-        k_g = gas_conductivity(t_gas, p)
-        r_c2 = ti.min(outer * outer - half * half, big_r * big_r)
-        u_c = ti.sqrt(ti.max(big_r * big_r - r_c2, 0.0))
-        g = column_integral((sides * big_r + p.gap_min + s) / k_g, sides / k_g, big_r, u_c)
-    return g
+    return _gas_gap(gap, big_r, sides, t_gas, p, 0.0)
 
 
 @ti.func

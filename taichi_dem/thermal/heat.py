@@ -106,15 +106,7 @@ class HeatTransfer:
     @ti.func
     def wall_overlap(self, wid, pos, r):
         """Overlap δ (negative: minus the gap) of particle (pos, r) with wall ``wid``."""
-        walls = self.walls
-        delta = -1.0
-        normal = ti.Vector([0.0, 0.0, 0.0])
-        if wid < walls.n_planes:
-            delta, normal = walls.plane_gap(wid, pos, r)
-        elif wid < walls.n_planes + walls.n_cyl:
-            delta, normal = walls.cylinder_gap(wid - walls.n_planes, pos, r)
-        else:
-            delta, normal = walls.slot_gap(wid - walls.n_planes - walls.n_cyl, pos, r)
+        delta, _ = self.walls.gap(wid, pos, r)
         return ti.cast(delta, ti.f64)
 
     @ti.func

@@ -107,6 +107,20 @@ class WallSet:
         return delta, nvec
 
     @ti.func
+    def gap(self, wid, p, r):
+        """Overlap δ (negative: minus the gap) and contact normal of sphere (p, r) with wall id ``wid``
+        (ids: planes, then cylinders, then slots)."""
+        delta = -1.0
+        nvec = ti.Vector([0.0, 0.0, 0.0])
+        if wid < self.n_planes:
+            delta, nvec = self.plane_gap(wid, p, r)
+        elif wid < self.n_planes + self.n_cyl:
+            delta, nvec = self.cylinder_gap(wid - self.n_planes, p, r)
+        else:
+            delta, nvec = self.slot_gap(wid - self.n_planes - self.n_cyl, p, r)
+        return delta, nvec
+
+    @ti.func
     def plane_gap(self, k, p, r):
         rel = p - self.pl_point[k]
         delta = -1.0
