@@ -7,20 +7,14 @@ Prints the step (one launch per phase), the run's own multi-step mode, one heat 
 pass per step (one pass every ``interval`` steps) as a fraction of each.
 """
 
-import math
 
-import numpy as np
 
-from sweeps.bench import _timed
+from sweeps.bench import _timed, cubic_bed
 from taichi_dem import Interaction, Material, Plane, Simulation, ThermalModel, ThermalProperties, WallHeat
 
 
 def main(n: int = 20000, d: float = 0.004) -> None:
-    side = int(math.ceil((n / 2) ** (1 / 3)))
-    nx, ny = 2 * side, side
-    nz = int(math.ceil(n / (nx * ny)))
-    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)[:n]
-    pos = (g + 0.5) * d * 0.999
+    pos, nx, ny = cubic_bed(n, d)  # the bed of `tdem bench`'s scaling case
     bead = Material("bead", 3628.14, 112e9 * 1e-4, 0.28)
     steel = Material("steel", 7800.0, 200e9 * 1e-4, 0.30)
     walls = [Plane((0, 0, 0), (0, 0, 1), "steel", name="floor"), Plane((0, 0, 0), (1, 0, 0), "steel", name="hot"),

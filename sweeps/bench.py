@@ -137,6 +137,16 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
                    rebuilds=sim.grid.builds - builds0, sorts=r.sorts - sorts0, geometry=preset)
 
 
+def cubic_bed(n: int, d: float):
+    """Centres of a simple-cubic bed of ``n`` spheres of diameter ``d`` (neighbours just touching), two
+    cells wide per cell deep, and the bed's cell counts (nx, ny) in x and y."""
+    side = int(math.ceil((n / 2) ** (1 / 3)))
+    nx, ny = 2 * side, side
+    nz = int(math.ceil(n / (nx * ny)))
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)[:n]
+    return (g + 0.5) * d * 0.999, nx, ny
+
+
 def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int = 100, arch: str = "cpu",
                   threads: int | None = None, precision: str = "f32", execution: str = "auto") -> list[dict]:
     """A simple-cubic bed (touching neighbours, 6 contacts each) in a box, for each N."""
@@ -146,11 +156,7 @@ def bench_scaling(sizes=(10_000, 20_000, 50_000, 100_000, 200_000), steps: int =
     d = 0.004
     for n in sizes:
         runtime.reset()
-        side = int(math.ceil((n / 2) ** (1 / 3)))
-        nx, ny = 2 * side, side
-        nz = int(math.ceil(n / (nx * ny)))
-        g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)[:n]
-        pos = (g + 0.5) * d * 0.999
+        pos, nx, ny = cubic_bed(n, d)
         bead = Material("bead", 3628.14, 112e9 * 1e-4, 0.28)
         steel = Material("steel", 7800.0, 200e9 * 1e-4, 0.30)
         w = [Plane((0, 0, 0), (0, 0, 1), "steel"), Plane((0, 0, 0), (1, 0, 0), "steel"),
