@@ -149,6 +149,9 @@ class RunSection:
     # chunk count of the force accumulation (None: the CPU threads); fixing it makes the results
     # independent of the threads a run gets (sweeps fix it, so every executor gives the same bits)
     chunks: int | None = None
+    # another run's discharge state to continue instead of filling (sweeps.start): its fill.npz, a
+    # checkpoint of its discharge, or its folder
+    start_from: str | None = None
 
     def __post_init__(self):
         _check(self.fill in ("lattice", "pour"), f"run.fill must be 'lattice' or 'pour', got {self.fill!r}")
@@ -161,6 +164,7 @@ class RunSection:
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
         _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")
         _check(self.chunks is None or self.chunks >= 1, f"run.chunks must be >= 1, got {self.chunks}")
+        _check(self.start_from is None or self.start_from != "", "run.start_from must name a checkpoint or a run folder")
         _check(self.outlet_width_mm is None or self.outlet_width_mm > 0,
                f"run.outlet_width_mm must be > 0, got {self.outlet_width_mm}")
 

@@ -25,6 +25,7 @@ import numpy as np
 
 import geometry as geo
 from sweeps import frames as run_frames
+from sweeps import start
 from sweeps.config import RunConfig, to_toml
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
 from sweeps.thermal import ThermalSensors, thermal_model
@@ -154,7 +155,14 @@ class ExchangerRun:
         lo, hi = geo.bounding_box(self.g, headroom=self.headroom)
         margin = 4 * self.r_max
         self.domain = (np.array(lo) - margin, np.array(hi) + margin)
-        self.capacity = cfg.run.max_particles or self._estimate_capacity()
+        self.start = None if cfg.run.start_from is None else start.check(cfg, cfg.run.start_from)
+        if self.start is not None:
+            if cfg.run.max_particles not in (None, self.start.capacity):
+                raise ConfigError(f"run.max_particles = {cfg.run.max_particles} differs from the "
+                                  f"{self.start.capacity} slots of run.start_from {self.start.path}")
+            self.capacity = self.start.capacity
+        else:
+            self.capacity = cfg.run.max_particles or self._estimate_capacity()
         self.sim = Simulation(mats, inter, walls=self.walls, dt=cfg.run.dt, capacity=self.capacity,
                               arch=cfg.run.arch, precision=cfg.run.precision, rolling_model=m.rolling_model,
                               domain=self.domain, check_interval=200, execution=cfg.run.execution,
@@ -673,6 +681,8 @@ class ExchangerRun:
             self._restore()
         else:
             (self.out / "config.toml").write_text(to_toml(self.cfg))
+            if self.start is not None:
+                self.start_from(self.start)
         self._t_sim_start = self.sim.time
         panel = None
         if self.progress:
@@ -839,11 +849,9 @@ class ExchangerRun:
         tmp.replace(path)
         return path
 
-    def _restore(self) -> None:
-        path = self.out / "checkpoint.npz"
-        if not path.exists():
-            raise ConfigError(f"cannot resume: no checkpoint.npz in {self.out}")
-        x = self.sim.load_checkpoint(path)
+    def _load_state(self, path, start_temperature: float | None = None) -> tuple[dict, dict]:
+        """Engine state and particle bookkeeping from a checkpoint: (its arrays, its host scalars)."""
+        x = self.sim.load_checkpoint(path, start_temperature=start_temperature)
         st = self.bookkeeping
         st.t_insert, st.generation, st.recycled = x["t_insert"], x["generation"], x["recycled"].astype(bool)
         st.residence, st.residence_recycled = x["residence"].tolist(), x["residence_recycled"].tolist()
@@ -852,9 +860,33 @@ class ExchangerRun:
             st.uid, st.next_uid = x["uid"], h["next_uid"]
         else:  # a checkpoint written before ids were kept: number the slots
             st.uid, st.next_uid = np.arange(len(st.t_insert), dtype=np.int64), len(st.t_insert)
+        st.phase, st.t_open = h["phase"], h["t_open"]
+        return x, h
+
+    def start_from(self, state: "start.StartState") -> None:
+        """Continue another run's discharge state (``run.start_from``) with this run's model: the particles,
+        their insertion times and the opening time are the state's; the discharge counters, the outputs and
+        the random stream (run.seed) are this run's own; with heat transfer every particle starts at the
+        inlet temperature."""
+        t_in = None if self.thermal is None else self.cfg.thermal.inlet_temperature_C + 273.15
+        _, h = self._load_state(state.path, start_temperature=t_in)
+        st = self.bookkeeping
+        st.residence, st.residence_recycled = [], []
+        st.pending, st.last_discharge_t = h["pending"], self.sim.time
+        self.fill_state = h["fill_state"]
+        self.sim.set_gate("outlet", True)
+        if self.thermal is not None:
+            self.thermal.start_now()
+
+    def _restore(self) -> None:
+        path = self.out / "checkpoint.npz"
+        if not path.exists():
+            raise ConfigError(f"cannot resume: no checkpoint.npz in {self.out}")
+        x, h = self._load_state(path)
+        st = self.bookkeeping
         if self.tracks is not None:
             self.tracks.truncate(self.sim.time)
-        st.phase, st.t_open, st.pending = h["phase"], h["t_open"], h["pending"]
+        st.pending = h["pending"]
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]
         self._interval_mass = h.get("interval_mass", 0.0)

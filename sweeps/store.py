@@ -97,6 +97,10 @@ def run_key_inputs(cfg) -> dict:
     d = cfg.to_dict()
     d["run"]["geometry"] = dataclasses.asdict(load_geometry(cfg))
     d["run"]["outlet_width_mm"] = None  # applied to the geometry above
+    if cfg.run.start_from is not None:  # the state it starts from, by content (not by where it lies)
+        from sweeps.start import resolve
+
+        d["run"]["start_from"] = hashlib.sha256(resolve(cfg.run.start_from).read_bytes()).hexdigest()
     return d
 
 

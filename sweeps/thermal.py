@@ -162,6 +162,12 @@ class ThermalSensors:
         self.opened = (self._walls_heat(), self._bed_heat())
         self.outflow_J = 0.0
 
+    def start_now(self) -> None:
+        """The sensors start at the present state (a run that continues another's discharge, sweeps.start):
+        the first duty is measured from now, and the energy balance too."""
+        self.last_t, self.last_energy = self.sim.time, self._energies()
+        self.on_open()
+
     def state(self) -> dict:
         """What a checkpoint keeps of the sensors (plain JSON types)."""
         return {"last_t": self.last_t, "last_energy": self.last_energy.tolist(), "outlet": self.outlet,

@@ -479,8 +479,13 @@ class Simulation:
             c.rows, c.skin = self.grid.rows_numpy(self.particles.high), self.grid.skin
         checkpoint.write(path, c)
 
-    def load_checkpoint(self, path) -> dict:
+    def load_checkpoint(self, path, start_temperature: float | None = None) -> dict:
         """Restore a state written by :meth:`save_checkpoint` (same capacity, walls, materials).
+
+        ``start_temperature`` [K] (thermal model only): every particle starts at it and the walls' heat
+        counters at zero, whatever the checkpoint holds; this is how a flow state (a settled fill written
+        without a thermal model) becomes the start of a heat-transfer run. None: the saved temperatures,
+        which a thermal Simulation then requires.
 
         Returns the ``extra`` arrays that were saved with it.
         """
@@ -505,7 +510,10 @@ class Simulation:
             self._need_build = True  # rebuild (history is carried) to refresh the wall entries
             self._forces_valid = c.forces_valid
         extra = dict(c.extra or {})
-        if self.heat is not None:
+        if self.heat is not None and start_temperature is not None:
+            self.heat.set_temperature(np.arange(self.capacity), float(start_temperature))
+            self._steps_since_heat = 0
+        elif self.heat is not None:
             if "thermal_temperature" not in extra:
                 raise ConfigError(f"{path}: the checkpoint has no temperatures (written without a thermal model)")
             self.heat.load_arrays(extra)
