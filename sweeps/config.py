@@ -164,7 +164,8 @@ class RunSection:
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
         _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")
         _check(self.chunks is None or self.chunks >= 1, f"run.chunks must be >= 1, got {self.chunks}")
-        _check(self.start_from is None or self.start_from != "", "run.start_from must name a checkpoint or a run folder")
+        _check(self.start_from is None or self.start_from != "",
+               "run.start_from must name a checkpoint or a run folder")
         _check(self.outlet_width_mm is None or self.outlet_width_mm > 0,
                f"run.outlet_width_mm must be > 0, got {self.outlet_width_mm}")
 

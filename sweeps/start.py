@@ -59,8 +59,8 @@ def check(cfg, start_from: str | Path) -> StartState:
     saved = load_config(saved_cfg)
     g, g0 = load_geometry(cfg), load_geometry(saved)
     if g0.with_outlet_width(g.outlet_width) != g:
-        raise ConfigError(f"run.start_from: the geometry differs from the one {path} was made in ({saved.run.geometry!r}"
-                          " there); only the outlet width may change")
+        raise ConfigError(f"run.start_from: the geometry differs from the one {path} was made in "
+                          f"({saved.run.geometry!r} there); only the outlet width may change")
     if cfg.particles != saved.particles:
         raise ConfigError(f"run.start_from: [particles] differs from the one {path} was made with")
     if cfg.model.stiffness_scale != saved.model.stiffness_scale:
