@@ -4,11 +4,14 @@ Every function reads only what a command left in its folder, so ``tdem plot DIR`
 any time (during a run too: the CSVs are flushed as they are written):
 
 * :func:`plot_run`: ``timeseries.csv`` (+ ``summary.json``) -> ``timeseries.png``: mass flow, kinetic
-  energy and particle count against time, the outlet's opening marked and the steady window shaded;
+  energy and particle count against time, the outlet's opening marked and the steady window shaded; a
+  thermal run adds the heat duty and h per tube;
 * :func:`plot_outlet_sweep`: ``sweep.csv`` + ``beverloo.json`` -> ``sweep.png``: mass flow against outlet
   width, the Beverloo slot fit with its 1 σ band, jammed widths marked;
 * :func:`plot_tube_sweep`: ``sweep.csv`` -> ``sweep.png``: mass flow, stagnant fraction and the area
   velocities per arrangement;
+* :func:`plot_thermal_sweep`: ``sweep.csv`` of a thermal sweep -> ``sweep_thermal.png``: heat duty, mean h
+  and outlet temperature per case, and the design score;
 * :func:`plot_validation`: ``validation.json`` -> ``validation.png``: measured against predicted (each
   observable scaled by its measured value) with error bars, and z per observable;
 * :func:`plot_diagnosis`: ``diagnosis.json`` -> ``diagnosis.png``: the candidates' scores and the z of the
@@ -32,8 +35,8 @@ import numpy as np
 
 DPI = 100
 #: figure size in inches of each plot (pixels = inches x DPI)
-SIZES = {"run": (8.0, 7.5), "outlet": (8.0, 5.5), "tubes": (12.0, 4.5), "validation": (12.0, 5.0),
-         "diagnosis": (12.0, 5.5)}
+SIZES = {"run": (8.0, 7.5), "run_thermal": (8.0, 10.0), "outlet": (8.0, 5.5), "tubes": (12.0, 4.5),
+         "sweep_thermal": (12.0, 4.5), "validation": (12.0, 5.0), "diagnosis": (12.0, 5.5)}
 #: candidates shown in a diagnosis plot (best scores first)
 MAX_CANDIDATES = 12
 
@@ -92,8 +95,10 @@ def plot_run(run_dir) -> Path:
     n = np.array([_num(r["n_particles"]) for r in rows])
     dis = np.array([r["phase"] == "discharge" for r in rows])
 
-    fig = _figure("run")
-    ax_q, ax_e, ax_n = fig.subplots(3, 1, sharex=True)
+    tubes = sorted({k[len("duty_"):-len("_W")] for k in rows[0] if k.startswith("duty_tube") and k.endswith("_W")})
+    fig = _figure("run_thermal" if tubes else "run")
+    axes = fig.subplots(4 if tubes else 3, 1, sharex=True)
+    ax_q, ax_e, ax_n = axes[:3]
     ax_q.plot(t[dis], q[dis], ".-", color="C0", lw=1, ms=3, label="sensor interval")
     ax_e.plot(t, ke, "-", color="C3", lw=1.2)
     ax_n.plot(t, n, "-", color="C2", lw=1.2)
@@ -103,11 +108,20 @@ def plot_run(run_dir) -> Path:
     t_open = (summary.get("discharge") or {}).get("opened_at_s")
     if t_open is None and dis.any():
         t_open = float(t[np.argmax(dis)])
-    for ax in (ax_q, ax_e, ax_n):
+    if tubes:
+        ax_h = axes[3]
+        ax_d = ax_h.twinx()
+        for k, name in enumerate(tubes):
+            ax_h.plot(t, [_num(r.get(f"h_{name}_W_m2K")) for r in rows], "-", color=f"C{k}", lw=1.2, label=name)
+            ax_d.plot(t, [_num(r.get(f"duty_{name}_W")) for r in rows], ":", color=f"C{k}", lw=1.0)
+        ax_h.set_ylabel("h per tube [W/(m² K)] (solid)")
+        ax_d.set_ylabel("duty per tube [W] (dotted)")
+        ax_h.legend(loc="best", fontsize=8, ncol=min(5, len(tubes)))
+    for ax in axes:
         if st.get("detected"):
             ax.axvspan(st["start_s"], st["end_s"], color="0.85", zorder=0,
                        label="steady window" if ax is ax_q else None)
-        if t_open is not None:
+        if t_open is not None and t_open >= t[0]:
             ax.axvline(t_open, color="k", ls="--", lw=0.8, label="outlet opened" if ax is ax_q else None)
     if st.get("detected") and "mass_flow_gps" in st:
         m, e = st["mass_flow_gps"]["mean"], st["mass_flow_gps"]["stderr"]
@@ -115,9 +129,9 @@ def plot_run(run_dir) -> Path:
     ax_q.set_ylabel("mass flow [g/s]")
     ax_e.set_ylabel("kinetic energy [J]")
     ax_n.set_ylabel("particles [-]")
-    ax_n.set_xlabel("simulated time t [s]")
+    axes[-1].set_xlabel("simulated time t [s]")
     ax_q.legend(loc="best", fontsize=8)
-    for ax in (ax_q, ax_e, ax_n):
+    for ax in axes:
         ax.grid(alpha=0.3)
     g = summary.get("geometry") or {}
     title = f"{g.get('name', d.name)}"
@@ -224,12 +238,45 @@ def plot_tube_sweep(sweep_dir) -> Path:
     return _save(fig, d / "sweep.png")
 
 
+def plot_thermal_sweep(sweep_dir) -> Path:
+    """``sweep_thermal.png`` of a thermal sweep: heat duty [W] (± s.e.), mean h per tube [W/(m² K)], outlet
+    temperature (mean and spread) [°C] and the design score [W/m] per case."""
+    d = Path(sweep_dir)
+    rows = _read_csv(d / "sweep.csv")
+    names = [r["case"] for r in rows]
+    x = np.arange(len(rows))
+
+    def col(k):
+        return np.array([_num(r.get(k)) for r in rows])
+
+    fig = _figure("sweep_thermal")
+    ax_d, ax_h, ax_t, ax_s = fig.subplots(1, 4)
+    err = col("duty_err_W")
+    ax_d.bar(x, np.nan_to_num(col("duty_W")), yerr=np.where(np.isfinite(err), err, 0.0), color="C3", capsize=3)
+    ax_d.set_title("heat duty, all tubes [W]")
+    ax_h.bar(x, np.nan_to_num(col("h_mean_W_m2K")), color="C1")
+    ax_h.set_title("mean h per tube [W/(m² K)]")
+    spread = col("T_out_std_C")
+    ax_t.errorbar(x, col("T_out_mean_C"), yerr=np.where(np.isfinite(spread), spread, 0.0), fmt="o", color="C0",
+                  capsize=3)
+    ax_t.set_title("outlet temperature [°C] (mean ± spread)")
+    ax_s.bar(x, np.nan_to_num(col("design_score_W_m")), color="C2")
+    ax_s.set_title("design score [W/m]: duty / height × (1 − stagnant)")
+    for ax in (ax_d, ax_h, ax_t, ax_s):
+        ax.set_xticks(x, names, rotation=20, ha="right", fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    return _save(fig, d / "sweep_thermal.png")
+
+
 def plot_sweep(sweep_dir) -> Path:
-    """``sweep.png``: the outlet plot when the cases vary the outlet width only, else the tube plot."""
+    """``sweep.png``: the outlet plot when the cases vary the outlet width only, else the tube plot; a
+    thermal sweep (a ``duty_W`` column with values) also gets ``sweep_thermal.png``."""
     d = Path(sweep_dir)
     rows = _read_csv(d / "sweep.csv")
     if not rows:
         raise ValueError(f"{d / 'sweep.csv'} has no cases")
+    if any(np.isfinite(_num(r.get("duty_W"))) for r in rows):
+        plot_thermal_sweep(d)
     outlet = (d / "beverloo.json").exists() or (len({r["geometry"] for r in rows}) == 1
                                                 and len({r["outlet_width_mm"] for r in rows}) > 1)
     return plot_outlet_sweep(d) if outlet else plot_tube_sweep(d)

@@ -139,6 +139,7 @@ class ThermalSensors:
         self.areas = [2 * np.pi * t.radius * g.depth for t in g.tubes]
         self.last_t = sim.time
         self.last_energy = self._energies()
+        self.last_integrated = sim.heat.integrated_s  # the passes' time at the last sample [s]
         self.outlet: list[float] = []  # temperatures [K] of the particles discharged since the last sample
         self.outlet_all: list[float] = []
         self.t_in = th.inlet_temperature_C + CELSIUS
@@ -166,15 +167,18 @@ class ThermalSensors:
         """The sensors start at the present state (a run that continues another's discharge, sweeps.start):
         the first duty is measured from now, and the energy balance too."""
         self.last_t, self.last_energy = self.sim.time, self._energies()
+        self.last_integrated = self.sim.heat.integrated_s
         self.on_open()
 
     def state(self) -> dict:
         """What a checkpoint keeps of the sensors (plain JSON types)."""
-        return {"last_t": self.last_t, "last_energy": self.last_energy.tolist(), "outlet": self.outlet,
+        return {"last_t": self.last_t, "last_energy": self.last_energy.tolist(),
+                "last_integrated": self.last_integrated, "outlet": self.outlet,
                 "outlet_all": self.outlet_all, "opened": self.opened, "outflow_J": self.outflow_J}
 
     def restore(self, st: dict) -> None:
         self.last_t, self.last_energy = st["last_t"], np.array(st["last_energy"])
+        self.last_integrated = st.get("last_integrated", self.sim.heat.integrated_s)
         self.outlet, self.outlet_all = list(st["outlet"]), list(st["outlet_all"])
         self.opened = None if st["opened"] is None else tuple(st["opened"])
         self.outflow_J = st["outflow_J"]
@@ -205,9 +209,11 @@ class ThermalSensors:
         sim = self.sim
         t_now = sim.time
         energy = self._energies()
-        span = t_now - self.last_t
-        duty = (energy - self.last_energy) / span if span > 0 else np.full(len(energy), np.nan)
-        self.last_t, self.last_energy = t_now, energy
+        # over the time the interval's heat passes integrated: over the interval itself, the duty would
+        # step with the whole number of passes that fall in it; no pass in the interval: no rate
+        covered = sim.heat.integrated_s - self.last_integrated
+        duty = (energy - self.last_energy) / covered if covered > 0 else np.full(len(energy), np.nan)
+        self.last_t, self.last_energy, self.last_integrated = t_now, energy, sim.heat.integrated_s
         s = sim.state()
         a = s["active"]
         temp = sim.temperatures()

@@ -518,7 +518,8 @@ class Simulation:
                 raise ConfigError(f"{path}: the checkpoint has no temperatures (written without a thermal model)")
             self.heat.load_arrays(extra)
             self._steps_since_heat = int(extra["thermal_steps_since"])
-        for k in ("thermal_temperature", "thermal_wall_energy", "thermal_wall_temperature", "thermal_steps_since"):
+        for k in ("thermal_temperature", "thermal_wall_energy", "thermal_wall_temperature", "thermal_integrated_s",
+                  "thermal_steps_since"):
             extra.pop(k, None)
         return extra
 

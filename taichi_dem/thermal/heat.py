@@ -101,6 +101,8 @@ class HeatTransfer:
                 self.wall_power[k] = w.value * area
         self.any_flux = any(w.mode == "flux" for w in model.walls)
         self.passes = 0
+        # simulated time the passes have integrated so far [s] (the time base of a heat rate)
+        self.integrated_s = 0.0
 
     # ------------------------------------------------------------------ geometry
     @ti.func
@@ -226,6 +228,7 @@ class HeatTransfer:
         self._exchange(n, pool)
         self._integrate(n, nw, dt_h)
         self.passes += 1
+        self.integrated_s += dt_h
         if int(self.unstable[None]):
             raise SimulationError(
                 f"the heat pass over dt_h = {dt_h:.4g} s is unstable (dt_h ΣG > m c for a particle); "
@@ -269,11 +272,13 @@ class HeatTransfer:
     def state_arrays(self) -> dict[str, np.ndarray]:
         return {"thermal_temperature": self.temperature.to_numpy(),
                 "thermal_wall_energy": self.wall_energy.to_numpy(),
-                "thermal_wall_temperature": self.wall_temperature.to_numpy()}
+                "thermal_wall_temperature": self.wall_temperature.to_numpy(),
+                "thermal_integrated_s": np.array(self.integrated_s)}
 
     def load_arrays(self, arrays: dict) -> None:
         self.temperature.from_numpy(np.asarray(arrays["thermal_temperature"], np.float64))
         self.wall_energy.from_numpy(np.asarray(arrays["thermal_wall_energy"], np.float64))
+        self.integrated_s = float(arrays.get("thermal_integrated_s", 0.0))
         wt = np.asarray(arrays["thermal_wall_temperature"], np.float64)
         modes = self.wall_mode.to_numpy()
         cur = self.wall_temperature.to_numpy()

@@ -122,6 +122,28 @@ def test_run_plot(tmp_path):
     assert _has_colour(a, C1)  # the steady mean line
 
 
+def test_thermal_run_plot_adds_duty_and_h(tmp_path):
+    write_run(tmp_path)
+    rows = list(csv.DictReader((tmp_path / "timeseries.csv").open()))
+    for k, r in enumerate(rows):
+        for j in range(2):
+            r[f"duty_tube{j}_W"], r[f"h_tube{j}_W_m2K"] = 5.0 + j + 0.1 * k, 47.0 + j
+    _write_csv(tmp_path / "timeseries.csv", rows)
+    _image(plots.plot_run(tmp_path), "run_thermal")
+
+
+def test_thermal_sweep_plot(tmp_path):
+    write_tube_sweep(tmp_path)
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    for k, r in enumerate(rows):
+        r.update(duty_W=9.8 - k, duty_err_W=0.1, h_mean_W_m2K=47.0 - k, T_out_mean_C=20.1, T_out_std_C=0.2,
+                 design_score_W_m=60.0 - k)
+    _write_csv(tmp_path / "sweep.csv", rows, COLUMNS)
+    _image(plots.plot_sweep(tmp_path), "tubes")
+    a = _image(tmp_path / "sweep_thermal.png", "sweep_thermal")
+    assert _has_colour(a, C3, n=200)  # the duty bars
+
+
 def test_run_plot_without_summary(tmp_path):  # a run still going: no summary.json yet
     write_run(tmp_path)
     (tmp_path / "summary.json").unlink()
