@@ -826,6 +826,7 @@ class ExchangerRun:
         scalars = {"phase": st.phase, "t_open": st.t_open, "pending": st.pending,
                    "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
                    "last_discharge_t": st.last_discharge_t, "next_uid": st.next_uid,
+                   "sorts": self.sorts, "t_sorted": self.t_sorted,
                    "rng": self.rng.bit_generator.state,
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
                    "interval_mass": self._interval_mass,
@@ -887,6 +888,9 @@ class ExchangerRun:
         if self.tracks is not None:
             self.tracks.truncate(self.sim.time)
         st.pending = h["pending"]
+        # the sorts renumber the particles, and a serial run sums forces in particle order: the next sort
+        # must come at the step it would have come without the stop
+        self.sorts, self.t_sorted = h.get("sorts", self.sorts), h.get("t_sorted", self.t_sorted)
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]
         self._interval_mass = h.get("interval_mass", 0.0)

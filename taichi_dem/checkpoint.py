@@ -1,12 +1,13 @@
 """The checkpoint file: the full state of a Simulation in one compressed ``.npz``.
 
 Keys: ``p_<field>`` every particle array over all slots (:data:`PARTICLE_FIELDS`); ``gates`` the
-slots' gate states; ``clock`` (time [s], steps); ``dt`` (NaN before the first run); ``high`` one past
-the highest slot used; ``r_max`` and ``r_min`` ((material id, smallest radius) rows) for the time step
-and skin; ``forces_valid`` whether the saved forces belong to the saved state; ``split`` the chunks
-(when current: a resumed run sums in the same order, so gives the same bits); ``nb_start``, ``nb_key``,
-``nb_ft``, ``nb_mr`` and ``skin`` the pair pool's rows with their contact histories (once the lists
-were built); ``x_<name>`` the caller's own arrays (``extra``).
+slots' gate states; ``clock`` (time [s], steps); ``clock_base`` (time and steps when the time step was
+fixed); ``dt`` (NaN before the first run); ``high`` one past the highest slot used; ``r_max`` and
+``r_min`` ((material id, smallest radius) rows) for the time step and skin; ``forces_valid`` whether
+the saved forces belong to the saved state; ``split`` the chunks (when current: a resumed run sums in
+the same order, so gives the same bits); ``nb_start``, ``nb_key``, ``nb_ft``, ``nb_mr`` and ``skin`` the
+pair pool's rows with their contact histories (once the lists were built); ``x_<name>`` the caller's
+own arrays (``extra``).
 """
 
 import os
@@ -41,6 +42,7 @@ class Checkpoint:
     rows: dict | None = None
     skin: float | None = None
     extra: dict | None = None
+    clock_base: tuple[float, int] | None = None  # (time, steps) when dt was fixed (Simulation's clock)
 
 
 def write(path, c: Checkpoint) -> None:
@@ -50,6 +52,8 @@ def write(path, c: Checkpoint) -> None:
              high=np.array(c.high), r_max=np.array(c.r_max),
              r_min=np.array([[m, r] for m, r in c.r_min_by_material.items()]).reshape(-1, 2),
              forces_valid=np.array(c.forces_valid), **({} if c.split is None else {"split": c.split}))
+    if c.clock_base is not None:
+        a["clock_base"] = np.array([c.clock_base[0], c.clock_base[1]])
     if c.rows is not None:
         a.update(nb_start=c.rows["start"], nb_key=c.rows["key"], nb_ft=c.rows["ft"], nb_mr=c.rows["mr"],
                  skin=np.array(c.skin))
@@ -91,7 +95,8 @@ def _read(d, path, capacity: int) -> Checkpoint:
                    # the saved forces, unless the run had added particles since it last evaluated them
                    forces_valid=bool(d["forces_valid"]) if "forces_valid" in d else True,
                    split=d["split"] if "split" in d else None,
-                   extra={k[2:]: d[k] for k in d.files if k.startswith("x_")})
+                   extra={k[2:]: d[k] for k in d.files if k.startswith("x_")},
+                   clock_base=(float(d["clock_base"][0]), int(d["clock_base"][1])) if "clock_base" in d else None)
     if "nb_key" in d:
         c.rows = {"start": d["nb_start"], "key": d["nb_key"], "ft": d["nb_ft"], "mr": d["nb_mr"]}
         c.skin = float(d["skin"])

@@ -193,6 +193,9 @@ class Simulation:
         self._discharged: list[np.ndarray] = []
         self.time = 0.0
         self.steps = 0
+        # (time, steps) when dt was fixed: time is t0 + (steps - n0) dt, so it depends on the step count
+        # alone, not on how the steps were split into launches (a resumed run splits them elsewhere)
+        self._clock_base = (0.0, 0)
         self.timings = {"build": 0.0, "forces": 0.0, "integrate": 0.0, "checks": 0.0}
 
     # ------------------------------------------------------------------ particles
@@ -265,6 +268,7 @@ class Simulation:
                         f"time = {DT_LIMIT * t_r:.4g} s (T_R = {t_r:.4g} s); use dt <= {DT_LIMIT * t_r:.4g}"
                     )
                 self.dt = float(self._dt_requested)
+            self._clock_base = (self.time, self.steps)
         if self.grid is None:
             skin = self._skin_requested
             if skin is None:
@@ -315,8 +319,9 @@ class Simulation:
             raise SimulationError(
                 f"the {self.n_threads} CPU workers of execution='threads' stopped meeting at their barrier "
                 f"(t = {self.time:.6g} s); run with execution='parallel'")
-        self.time += done * self.dt  # simulated time is kept in float64 whatever the precision
         self.steps += done
+        # simulated time is kept in float64 whatever the precision
+        self.time = self._clock_base[0] + (self.steps - self._clock_base[1]) * self.dt
         if far:
             s = self.particles.to_numpy()
             a = s["active"]
@@ -472,6 +477,7 @@ class Simulation:
         c = checkpoint.Checkpoint(
             particles={k: getattr(self.particles, k).to_numpy() for k in checkpoint.PARTICLE_FIELDS},
             gates=self.walls.sl_open.to_numpy(), time=self.time, steps=self.steps, dt=self.dt,
+            clock_base=self._clock_base,
             high=self.particles.high, r_max=self._r_max, r_min_by_material=self._r_min_by_mat,
             forces_valid=self._forces_valid,
             split=None if self.schedule.split_stale else self.schedule.split_host, extra=extra)
@@ -494,6 +500,7 @@ class Simulation:
             getattr(self.particles, k).from_numpy(v)
         self.walls.sl_open.from_numpy(c.gates)
         self.time, self.steps = c.time, c.steps
+        self._clock_base = c.clock_base if c.clock_base is not None else (c.time, c.steps)
         self.particles.high = c.high
         self._r_max = c.r_max
         self._r_min_by_mat = dict(c.r_min_by_material)

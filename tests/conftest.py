@@ -2,10 +2,72 @@
 
 Every test starts with a fresh Taichi runtime: kernels compiled by earlier tests are then
 loaded from Taichi's offline cache instead of being compiled again for each new Simulation.
+
+The suite runs in pytest-xdist workers, one per core (``-n auto`` in pyproject.toml; ``-p no:xdist`` or
+``-n 0`` runs it in one process). Much of a test's time is Taichi's single-threaded kernel front end,
+so the workers, one CPU thread each, share the cores better than one process with a thread per core.
+A test marked ``exclusive`` needs the machine to itself (the spin-barrier probe of
+``execution="threads"``, process pools of its own): it takes a lock that every other test shares, so it
+waits for the tests running in the other workers and they wait for it, and it gets every core.
 """
+
+import contextlib
+import fcntl
+import os
+import tempfile
 
 import numpy as np
 import pytest
+
+WORKER = os.environ.get("PYTEST_XDIST_WORKER")
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "exclusive: runs with no other test at the same time, on every core")
+    if WORKER is not None:
+        from taichi_dem import runtime
+
+        runtime.set_cpu_threads(max(1, runtime.usable_cores() // _WORKERS))
+
+
+@contextlib.contextmanager
+def _machine_lock(exclusive: bool):
+    """Locks shared by this session's workers: a test holds the machine lock shared, an ``exclusive`` one
+    holds it alone. Every test passes a turnstile first, which an exclusive test holds while it waits,
+    so that the other workers' next tests cannot keep it waiting for ever."""
+    if WORKER is None:
+        yield
+        return
+    base = os.path.join(tempfile.gettempdir(), f"tdem-pytest-{os.environ.get('PYTEST_XDIST_TESTRUNUID', 'x')}")
+    with open(base + ".turnstile", "a") as gate, open(base + ".lock", "a") as machine:
+        fcntl.flock(gate, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(machine, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        finally:
+            if not exclusive:
+                fcntl.flock(gate, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(machine, fcntl.LOCK_UN)
+            if exclusive:
+                fcntl.flock(gate, fcntl.LOCK_UN)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    exclusive = item.get_closest_marker("exclusive") is not None
+    with _machine_lock(exclusive):
+        if not (exclusive and WORKER is not None):
+            return (yield)
+        from taichi_dem import runtime
+
+        runtime.set_cpu_threads(None)  # every core, as in a one-process run
+        try:
+            return (yield)
+        finally:
+            runtime.set_cpu_threads(max(1, runtime.usable_cores() // _WORKERS))
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -519,6 +519,10 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
                "recycle": bool(setup.get("recycle", True)),
                "discharge_s": (min(1.0, float(setup.get("discharge_s", 1.0))) if size == "small"
                                else float(setup.get("discharge_s", 5.0)))}
+        if size == "small":
+            # one thread and one chunk: the bits, and so the stored result, do not depend on the cores a
+            # run gets (a diagnosis shares its runs between machines, workers and test processes)
+            run.update(execution="serial", chunks=1)
         delta = float(setup.get("outlet_delta_mm", 0.0))
         if size == "full" and "outlet_width_mm" in setup:
             run["outlet_width_mm"] = float(setup["outlet_width_mm"]) + delta

@@ -166,6 +166,7 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert frames.shape[0] >= 4
 
 
+@pytest.mark.exclusive  # every core (see CHANGELOG, Known: a serial run resumed at a sort)
 def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
     from sweeps.sensors import read_tracks
     from taichi_dem import runtime
