@@ -31,6 +31,16 @@ def pytest_configure(config):
         runtime.set_cpu_threads(max(1, runtime.usable_cores() // _WORKERS))
 
 
+#: test files that take minutes, in the order they are handed to the workers (the longest first, so that
+#: no worker is left with one at the end while the others are idle); the other files follow in their order
+LONG_FILES = ("test_blind_diagnosis.py", "test_exchanger.py", "test_cli.py", "test_executors.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(LONG_FILES)))  # stable: the rest keep their order
+
+
 @contextlib.contextmanager
 def _machine_lock(exclusive: bool):
     """Locks shared by this session's workers: a test holds the machine lock shared, an ``exclusive`` one
