@@ -293,8 +293,9 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
           json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
           execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
           arch: ArchOpt = None,
-          thermal: Annotated[bool, typer.Option("--thermal", help="Heat transfer on (the defaults of the thermal config block); the "
-                                                "exchanger cases then time the heat passes too.")] = False):
+          thermal: Annotated[bool, typer.Option("--thermal", help="Heat transfer on (the defaults of the thermal "
+                                                "config block); the exchanger cases then time the heat "
+                                                "passes too.")] = False):
     """Benchmark standard cases (fixed seeds); times only simulation steps."""
     from rich.console import Console
     from rich.table import Table
