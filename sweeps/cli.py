@@ -403,8 +403,10 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
              controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
              strength: Annotated[list[float] | None, typer.Option(
                  "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
-             store: StoreOpt = None, no_store: NoStoreOpt = False, arch: ArchOpt = None):
+             store: StoreOpt = None, no_store: NoStoreOpt = False, arch: ArchOpt = None, jobs: JobsOpt = 1,
+             scheduler: SchedOpt = None):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
+    from sweeps.executors import make_executor
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
 
     if self_test:
@@ -419,7 +421,8 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
     _data_command(cmd_diagnose, out, data=data, model=model, size=size,
                   seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
                   design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
-                  store=_run_store(store, no_store), arch=arch)
+                  store=_run_store(store, no_store), arch=arch,
+                  executor=None if jobs == 1 and scheduler is None else make_executor(jobs, scheduler))
     _plot("plot_diagnosis", out)
 
 

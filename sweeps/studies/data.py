@@ -75,7 +75,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 
 DATA_DIR = Path(__file__).resolve().parents[2] / "assets" / "data"
 
@@ -125,8 +124,32 @@ class DataError(ValueError):
     """A measurement set that cannot be used; the message names the file and the offending key."""
 
 
+class FrozenMap(Mapping):
+    """A read-only mapping that pickles: a measurement set travels to the worker processes of a diagnosis."""
+
+    __slots__ = ("_d",)
+
+    def __init__(self, d=()):
+        object.__setattr__(self, "_d", dict(d))
+
+    def __getitem__(self, k):
+        return self._d[k]
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __len__(self):
+        return len(self._d)
+
+    def __repr__(self):
+        return f"FrozenMap({self._d!r})"
+
+    def __reduce__(self):
+        return FrozenMap, (self._d,)
+
+
 def _freeze(d: Mapping) -> Mapping:
-    return MappingProxyType({k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+    return FrozenMap({k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
 
 
 @dataclass(frozen=True)
@@ -163,12 +186,12 @@ class Observable:
     uncertainty: float
     unit: str
     experiment: str
-    setup: Mapping = field(default_factory=lambda: MappingProxyType({}))
+    setup: Mapping = field(default_factory=FrozenMap)
     value_si: float = math.nan
     uncertainty_si: float = math.nan
     si_unit: str = ""
     note: str = ""
-    raw: Mapping = field(default_factory=lambda: MappingProxyType({}))
+    raw: Mapping = field(default_factory=FrozenMap)
     censored: str = ""
 
     def setup_key(self) -> tuple:

@@ -177,7 +177,7 @@ class Study:
 
 
 def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points,
-            design_seed=0) -> Study:
+            design_seed=0, executor=None) -> Study:
     """Run (or read from the cache) the design of a layout and fit the emulator (steps 1–3 of the module doc)."""
     if replicates < 2:
         raise ValueError(f"replicates must be >= 2 (their scatter is part of the noise model), got {replicates}")
@@ -190,7 +190,7 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
     lo, hi = dsg.u_bounds(params)
     u0 = dsg.baseline_u(params, model)
     des = dsg.make_design(params, model, design_points, replicates, seed, design_seed)
-    nodes = dsg.run_design(ms, model, des, size, cache, experiments)
+    nodes = dsg.run_design(ms, model, des, size, cache, experiments, executor)
     F = np.array([fm.values(nd["values"], censored_as_nan=True) for nd in nodes])
     err2 = np.array([_feature_errors(fm, nd) for nd in nodes])
     for i, nd in enumerate(nodes):
@@ -207,7 +207,7 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
 def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0, candidates=None, cache=None,
              experiments=None, replicates: int = 4, design_points: int = 16, pairs: bool = True,
              margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0,
-             margin_baseline: float = MARGIN_BASELINE) -> dict:
+             margin_baseline: float = MARGIN_BASELINE, executor=None) -> dict:
     """Name the effect (or two) that explains the residuals of ``model`` against ``mset`` (module doc).
 
     Parameters
@@ -242,6 +242,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
         σ²_noise / n; 0 when the data's uncertainties already include it.
     design_seed : int
         Seed of the scrambled Halton sequence.
+    executor : sweeps.executors.Executor, optional
+        Runs the design's nodes side by side (``--jobs``, ``--scheduler``); default one after the other here.
 
     Returns
     -------
@@ -254,7 +256,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     t0 = time.perf_counter()
     misses0, hits0 = cache.misses, cache.hits
-    st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points, design_seed)
+    st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points, design_seed,
+                 executor)
     fm, cands, params, lo, hi, u0, des, nodes, em = (st.fm, st.cands, st.params, st.lo, st.hi, st.u0, st.design,
                                                      st.nodes, st.emulator)
     f, cov, cens = measured(ms, fm)

@@ -190,7 +190,42 @@ def _quantity(ms, name: str) -> str:
     return ms[name].quantity
 
 
-def run_design(ms, model: dict | None, design: Design, size: str, cache: EvalCache, experiments=None) -> list[dict]:
-    """Every node of the design through :func:`evaluate_node` (cached runs are free)."""
-    return [evaluate_node(ms, model, design.params, design.u[i], size, int(design.seeds[i]), cache, experiments)
+def node_job(ms, model: dict | None, params, u, size: str, seed: int, known: dict, runs_root: str | None = None,
+             experiments=None):
+    """One design node in a worker (an executor's job): the node, and the evaluations it made that ``known``
+    (the caller's cache) did not hold, for the caller to merge."""
+    from sweeps.store import RunStore
+
+    cache = EvalCache(dict(known), runs=None if runs_root is None else RunStore(runs_root))
+    before = set(cache.data)
+    node = evaluate_node(ms, model, params, np.asarray(u, float), size, seed, cache, experiments)
+    return {"node": node, "new": {k: v for k, v in cache.data.items() if k not in before}}
+
+
+def run_design(ms, model: dict | None, design: Design, size: str, cache: EvalCache, experiments=None,
+               executor=None) -> list[dict]:
+    """Every node of the design through :func:`evaluate_node` (cached runs are free).
+
+    ``executor`` (:mod:`sweeps.executors`: a process pool, a Dask cluster) runs the nodes side by side, each as
+    :func:`node_job`; their new evaluations are merged into ``cache``. A node whose job fails or whose worker
+    is lost is a failed node (every observable unknown there). ``experiments`` travel with the jobs: a
+    process pool or a cluster needs functions it can import by name (the registry's, or partials of them)."""
+    if executor is None:
+        return [evaluate_node(ms, model, design.params, design.u[i], size, int(design.seeds[i]), cache, experiments)
+                for i in range(design.n)]
+    from sweeps.executors import Job, run_jobs
+
+    root = None if cache.runs is None else str(cache.runs.root)
+    jobs = [Job(f"node {i} (seed {int(design.seeds[i])})", node_job,
+                {"ms": ms, "model": model, "params": tuple(design.params), "u": design.u[i].tolist(), "size": size,
+                 "seed": int(design.seeds[i]), "known": cache.data, "runs_root": root, "experiments": experiments})
             for i in range(design.n)]
+    names = [o.name for o in ms.observables]
+    nodes = []
+    for oc in run_jobs(jobs, executor, title="design"):
+        if oc.ok:
+            cache.merge(oc.value["new"])
+            nodes.append(oc.value["node"])
+        else:
+            nodes.append({"values": {n: math.nan for n in names}, "failed": names, "jammed": False})
+    return nodes

@@ -102,6 +102,21 @@ class EvalCache:
     def key(experiment: str, setup: dict, model: dict, size: str, seed: int) -> str:
         return _canon([experiment, setup, model, size, int(seed)])
 
+    def merge(self, entries: Mapping[str, dict]) -> None:
+        """Add evaluations made elsewhere (a worker process of a diagnosis), counted as runs, and save."""
+        new = {k: v for k, v in entries.items() if k not in self.data}
+        if not new:
+            return
+        self.data.update(new)
+        self.misses += len(new)
+        self._save()
+
+    def _save(self) -> None:
+        if self.path is not None:
+            tmp = self.path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(self.data))
+            tmp.replace(self.path)
+
     def run(self, experiments: Experiments, experiment: str, setup: dict, model: dict, size: str,
             seed: int) -> dict:
         k = self.key(experiment, setup, model, size, seed)
@@ -125,10 +140,7 @@ class EvalCache:
         if skey is not None:
             self.runs.put_json(skey, out, inputs={"experiment": experiment, "size": size, "seed": int(seed)})
         self.data[k] = out
-        if self.path is not None:
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(self.data))
-            tmp.replace(self.path)
+        self._save()
         return out
 
 

@@ -223,3 +223,29 @@ def test_clogging_nodes_are_data_not_fitted():
     assert clogged and all(n["u"]["apparatus.outlet_delta_mm"] < -2.0 for n in clogged)
     assert r["design"]["emulator"]["level:mass_flow"]["nodes"] == 28 - len(clogged)
     assert r["cause"]["status"] == "no cause needed", r["cause"]
+
+
+def test_design_through_an_executor_equals_the_design_run_here():
+    # the executor path: each node a job (its measurement set, model and cache contents pickled for a worker),
+    # the evaluations merged back into the caller's cache and counted as its runs
+    import pickle
+
+    from sweeps.executors import Serial
+    from sweeps.studies import sampling
+
+    d = synthetic({"all.rolling_friction": 0.006}, 971)
+    ms = as_set(d)
+    assert pickle.loads(pickle.dumps(ms)) == ms
+    here, there = EvalCache({}), EvalCache({})
+    a = diagnose(d, {}, seed=0, cache=here, experiments=FAKE, replicates=3, design_points=8)
+    b = diagnose(d, {}, seed=0, cache=there, experiments=FAKE, replicates=3, design_points=8, executor=Serial())
+    assert b["runs"] == a["runs"] > 0 and there.data == here.data
+    assert b["cause"] == a["cause"] and [c["score"] for c in b["candidates"]] == [c["score"] for c in a["candidates"]]
+    des = sampling.make_design(("all.rolling_friction",), {}, 2, 2)
+    failing = {**FAKE, "rolling": _raise}
+    nodes = sampling.run_design(ms, {}, des, "full", EvalCache({}), failing, executor=Serial())
+    assert all(n["failed"] for n in nodes)  # a failing experiment gives failed nodes, not a failed diagnosis
+
+
+def _raise(model, setup, size="full", seed=0):
+    raise RuntimeError("the experiment failed")
