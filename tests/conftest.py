@@ -43,7 +43,7 @@ def pytest_collection_modifyitems(config, items):
 
 @contextlib.contextmanager
 def _machine_lock(exclusive: bool):
-    """Locks shared by this session's workers: a test holds the machine lock shared, an ``exclusive`` one
+    """Locks shared by the workers of one pytest run: a test holds the machine lock shared, an ``exclusive`` one
     holds it alone. Every test passes a turnstile first, which an exclusive test holds while it waits,
     so that the other workers' next tests cannot keep it waiting for ever."""
     if WORKER is None:
