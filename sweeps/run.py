@@ -28,7 +28,7 @@ from sweeps import frames as run_frames
 from sweeps import start
 from sweeps.config import RunConfig, to_toml
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
-from sweeps.thermal import ThermalSensors, thermal_model
+from sweeps.thermal import CELSIUS, ThermalSensors, thermal_model
 from sweeps.vtk_series import VtkSeries
 from taichi_dem import __version__
 from taichi_dem.errors import ConfigError, SimulationError
@@ -869,7 +869,7 @@ class ExchangerRun:
         their insertion times and the opening time are the state's; the discharge counters, the outputs and
         the random stream (run.seed) are this run's own; with heat transfer every particle starts at the
         inlet temperature."""
-        t_in = None if self.thermal is None else self.cfg.thermal.inlet_temperature_C + 273.15
+        t_in = None if self.thermal is None else self.cfg.thermal.inlet_temperature_C + CELSIUS
         _, h = self._load_state(state.path, start_temperature=t_in)
         st = self.bookkeeping
         st.residence, st.residence_recycled = [], []
@@ -888,8 +888,7 @@ class ExchangerRun:
         if self.tracks is not None:
             self.tracks.truncate(self.sim.time)
         st.pending = h["pending"]
-        # the sorts renumber the particles, and a serial run sums forces in particle order: the next sort
-        # must come at the step it would have come without the stop
+        # the count and time of the sorts carry on through a resume (summary.json, the bench's sort clock)
         self.sorts, self.t_sorted = h.get("sorts", self.sorts), h.get("t_sorted", self.t_sorted)
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]
