@@ -95,7 +95,8 @@ def plot_run(run_dir) -> Path:
     n = np.array([_num(r["n_particles"]) for r in rows])
     dis = np.array([r["phase"] == "discharge" for r in rows])
 
-    tubes = sorted({k[len("duty_"):-len("_W")] for k in rows[0] if k.startswith("duty_tube") and k.endswith("_W")})
+    tubes = sorted({k[len("duty_"):-len("_W")] for k in rows[0] if k.startswith("duty_tube") and k.endswith("_W")},
+                   key=lambda name: int(name[len("tube"):]))
     fig = _figure("run_thermal" if tubes else "run")
     axes = fig.subplots(4 if tubes else 3, 1, sharex=True)
     ax_q, ax_e, ax_n = axes[:3]

@@ -25,12 +25,10 @@ from taichi_dem.errors import ConfigError
 
 @dataclass(frozen=True)
 class StartState:
-    """A checked start state: the file, its slot count, and the discharge it was saved in."""
+    """A checked start state: the file and its slot count (the Simulation's capacity)."""
 
     path: Path
     capacity: int
-    time_s: float
-    t_open_s: float
 
 
 def resolve(start_from: str | Path) -> Path:
@@ -78,4 +76,4 @@ def check(cfg, start_from: str | Path) -> StartState:
     if host.get("phase") != "discharge" or host.get("t_open") is None:
         raise ConfigError(f"run.start_from: {path} was saved during the fill (t = {time_s:.3f} s); start from the "
                           "fill.npz written at the opening, or a checkpoint of the discharge")
-    return StartState(path, capacity, time_s, float(host["t_open"]))
+    return StartState(path, capacity)
