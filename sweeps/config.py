@@ -11,6 +11,7 @@ Example (every key optional; these are the defaults)::
     seed = 1
     fill = "lattice"            # "lattice" (fast) or "pour" (as the paper: inject at the top)
     settle_s = 0.6              # filling/settling time with the outlet closed
+    # settle_ke_j = 1e-9        # or until the mean kinetic energy per particle is below this (lattice fill)
     discharge_s = 3.0           # simulated time with the outlet open
     recycle = true              # re-insert discharged particles at the top (keep the bed full)
     sort_interval_s = 0.1       # renumber the particles by grid cell this often (memory locality); 0: never
@@ -90,22 +91,76 @@ class MaterialConfig:
         _check(self.density > 0, f"density must be > 0 kg/m3, got {self.density}")
 
 
+#: particle size distributions: radii uniform in r (1 ± size_spread), or a discrete one (sieve classes)
+SIZE_DISTRIBUTIONS = ("uniform_radius", "discrete")
+
+
 @dataclass(frozen=True)
 class ParticlesConfig:
+    """The particles: size (a nominal diameter, or a distribution), density and elastic constants.
+
+    Size distributions (``size_distribution``):
+
+    * ``"uniform_radius"``: radii uniform in r (1 ± size_spread), r = diameter_mm / 2;
+    * ``"discrete"``: diameters ``psd_diameters_mm`` drawn with the number fractions ``psd_number_fractions``
+      (sieve classes; they must sum to 1 within 1e-6). ``diameter_mm`` stays the nominal size (lengths in
+      particle diameters, the lattice spacing is set by the largest class).
+    """
+
     diameter_mm: float = 4.0
     size_spread: float = 0.0
     density: float = 3628.14
     youngs_modulus: float = 112e9
     poisson: float = 0.28
+    size_distribution: str = "uniform_radius"
+    psd_diameters_mm: tuple[float, ...] = ()
+    psd_number_fractions: tuple[float, ...] = ()
 
     def __post_init__(self):
         _check(self.diameter_mm > 0, f"particles.diameter_mm must be > 0, got {self.diameter_mm}")
         _check(0 <= self.size_spread < 0.5, f"particles.size_spread must be in [0, 0.5), got {self.size_spread}")
+        _check(self.size_distribution in SIZE_DISTRIBUTIONS,
+               f"particles.size_distribution must be one of {list(SIZE_DISTRIBUTIONS)}, got "
+               f"{self.size_distribution!r}")
+        if self.size_distribution == "discrete":
+            d, f = self.psd_diameters_mm, self.psd_number_fractions
+            _check(len(d) >= 1 and len(d) == len(f),
+                   f"particles.psd_diameters_mm and psd_number_fractions must be lists of one length >= 1, got "
+                   f"{len(d)} and {len(f)}")
+            _check(all(x > 0 for x in d), f"particles.psd_diameters_mm must all be > 0 mm, got {list(d)}")
+            _check(all(x >= 0 for x in f) and abs(sum(f) - 1.0) < 1e-6,
+                   f"particles.psd_number_fractions must be >= 0 and sum to 1, got {list(f)} (sum {sum(f)})")
+            _check(self.size_spread == 0, "particles.size_spread belongs to size_distribution "
+                                          "'uniform_radius'; a discrete distribution has its classes")
+        else:
+            _check(not self.psd_diameters_mm and not self.psd_number_fractions,
+                   "particles.psd_diameters_mm / psd_number_fractions need size_distribution = 'discrete'")
         MaterialConfig(self.youngs_modulus, self.poisson, self.density)
 
     @property
     def radius(self) -> float:
+        """The nominal radius [m]."""
         return 0.5e-3 * self.diameter_mm
+
+    @property
+    def r_max(self) -> float:
+        """The largest radius the distribution can draw [m]."""
+        if self.size_distribution == "discrete":
+            return 0.5e-3 * max(self.psd_diameters_mm)
+        return self.radius * (1 + self.size_spread)
+
+    def draw_radii(self, n: int, rng):
+        """``n`` radii [m] drawn from the distribution with the numpy Generator ``rng``.
+
+        A monosized set draws nothing from ``rng`` (its stream, and every later draw, stays as it is)."""
+        import numpy as np
+
+        if self.size_distribution == "discrete":
+            k = rng.choice(len(self.psd_diameters_mm), size=n, p=np.asarray(self.psd_number_fractions))
+            return 0.5e-3 * np.asarray(self.psd_diameters_mm)[k]
+        if self.size_spread > 0:
+            return self.radius * (1 + self.size_spread * rng.uniform(-1, 1, n))
+        return np.full(n, self.radius)
 
 
 @dataclass(frozen=True)
@@ -139,6 +194,9 @@ class RunSection:
     execution: str = "auto"
     fill: str = "lattice"
     settle_s: float = 0.6
+    # the settling criterion: the fill ends once the mean kinetic energy per particle is below this [J]
+    # (lattice fill; checked every sensor interval from 0.1 s), at the latest at settle_s; None: settle_s
+    settle_ke_j: float | None = None
     discharge_s: float = 3.0
     recycle: bool = True
     recycle_interval_s: float = 0.02
@@ -163,6 +221,10 @@ class RunSection:
             _check(getattr(self, k) >= 0, f"run.{k} must be >= 0 s, got {getattr(self, k)}")
         _check(self.recycle_interval_s > 0, "run.recycle_interval_s must be > 0 s")
         _check(self.dt is None or self.dt > 0, f"run.dt must be > 0 s, got {self.dt}")
+        _check(self.settle_ke_j is None or self.settle_ke_j > 0,
+               f"run.settle_ke_j must be > 0 J, got {self.settle_ke_j}")
+        _check(self.settle_ke_j is None or self.fill == "lattice",
+               "run.settle_ke_j applies to fill = 'lattice' (a pour is fed for settle_s)")
         _check(self.chunks is None or self.chunks >= 1, f"run.chunks must be >= 1, got {self.chunks}")
         _check(self.start_from is None or self.start_from != "",
                "run.start_from must name a checkpoint or a run folder")
@@ -238,6 +300,10 @@ def _coerce(tp, value, where: str):
         if not isinstance(value, str):
             raise ConfigError(f"{where} must be a string, got {value!r}")
         return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        return tuple(_coerce(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
     return value
 
 
@@ -309,4 +375,6 @@ def _toml_value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return repr(v)

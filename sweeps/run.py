@@ -37,6 +37,8 @@ BAND_COUNT = 4
 SPEED_SCALE_MM_S = 50.0  # fixed colour scale of speed frames, so frames of a GIF compare
 SERIES_AREAS = ("a", "b", "c", "d")
 GIF_FPS = 10
+#: a lattice fill starts at rest: the kinetic-energy settling criterion (run.settle_ke_j) is checked from here on
+SETTLE_CHECK_FROM_S = 0.1
 
 
 def load_geometry(cfg: RunConfig) -> "geo.ExchangerGeometry":
@@ -44,7 +46,7 @@ def load_geometry(cfg: RunConfig) -> "geo.ExchangerGeometry":
     g = geo.load_exchanger(cfg.run.geometry)
     if cfg.run.outlet_width_mm is not None:
         g = g.with_outlet_width(cfg.run.outlet_width_mm * 1e-3)
-    d = 2 * cfg.particles.radius * (1 + cfg.particles.size_spread)
+    d = 2 * cfg.particles.r_max
     if g.outlet_width < d:
         raise ConfigError(f"run.outlet_width_mm = {g.outlet_width * 1e3:.3g} mm is narrower than the largest "
                           f"particle (diameter {d * 1e3:.3g} mm)")
@@ -136,7 +138,7 @@ class ExchangerRun:
         self.rng = np.random.default_rng(cfg.run.seed)
         p, m, s = cfg.particles, cfg.model, cfg.model.stiffness_scale
         self.r = p.radius
-        self.r_max = p.radius * (1 + p.size_spread)
+        self.r_max = p.r_max
         mats = [
             Material("particle", p.density, p.youngs_modulus * s, p.poisson),
             Material("steel", cfg.materials.steel.density, cfg.materials.steel.youngs_modulus * s,
@@ -271,8 +273,7 @@ class ExchangerRun:
         return int(1.15 * lattice_vol * (math.pi / 6) / v_p / 1.05**3) + 1000
 
     def _radii(self, n):
-        sp = self.cfg.particles.size_spread
-        return self.r * (1 + sp * self.rng.uniform(-1, 1, n)) if sp > 0 else np.full(n, self.r)
+        return self.cfg.particles.draw_radii(n, self.rng)
 
     def _bands(self, z):
         return np.clip((z / self.g.height * BAND_COUNT).astype(int), 0, BAND_COUNT - 1)
@@ -298,7 +299,10 @@ class ExchangerRun:
         if self.cfg.run.fill == "lattice":
             if not resumed:
                 self.add_lattice()
-            self.advance(max(0.0, t_end - self.sim.time), "fill")
+            if self.cfg.run.settle_ke_j is None:
+                self.advance(max(0.0, t_end - self.sim.time), "fill")
+            else:
+                self._settle_until_still(t_end)
         else:
             while self.sim.time < t_end - 1e-12 and self.status == "running":
                 self._insert_top(10**9, velocity=-0.5)
@@ -307,6 +311,16 @@ class ExchangerRun:
             return
         self.strike_off()
         self._top_up()
+
+    def _settle_until_still(self, t_end: float) -> None:
+        """Settle the lattice until the mean kinetic energy per particle is below ``run.settle_ke_j`` (checked
+        at every sensor sample from ``SETTLE_CHECK_FROM_S``: a lattice starts at rest), or until t_end."""
+        threshold, dt_check = self.cfg.run.settle_ke_j, self.cfg.output.sensor_interval_s
+        while self.sim.time < t_end - 1e-12 and self.status == "running":
+            self.advance(min(dt_check, t_end - self.sim.time), "fill")
+            n = self.sim.particles.count()
+            if self.sim.time >= SETTLE_CHECK_FROM_S and n and self.sim.kinetic_energy() / n < threshold:
+                break
 
     def add_lattice(self) -> np.ndarray:
         """Fill the fluid space with a jittered lattice up to the top of the side walls; the slots."""
@@ -693,7 +707,7 @@ class ExchangerRun:
         try:
             if self.bookkeeping.phase == "fill":
                 self.fill(resumed=resume)
-                self.fill_state = self._bed_state()
+                self.fill_state = {**self._bed_state(), "settled_at_s": self.sim.time}
             if self.bookkeeping.phase == "fill" and self.status == "running":
                 self.open_outlet()
                 if self.cfg.output.checkpoint_interval_s > 0:
@@ -724,8 +738,16 @@ class ExchangerRun:
         vol = self.space.region_volume(z0, z1)
         sel = (pos[:, 2] >= z0) & (pos[:, 2] < z1)
         phi = float(np.sum(4 / 3 * np.pi * rad[sel] ** 3) / vol) if vol > 0 else float("nan")
+        solid = float(np.sum(4 / 3 * np.pi * rad**3))
+        # over the slot: centres within the slot's width and 2 d_max above its plane. Particles there when
+        # the outflow has stopped are an arch (a clog); an emptied bin leaves none there
+        x0, x1 = self.g.slot_edges
+        over = (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 2] >= 0) & (pos[:, 2] <= 4 * self.r_max)
         return {"particles": int(a.sum()), "packing_fraction": phi,
-                "bulk_density_kg_m3": phi * self.cfg.particles.density}
+                "bulk_density_kg_m3": phi * self.cfg.particles.density,
+                "mass_kg": solid * self.cfg.particles.density,
+                "packing_fraction_free_volume": solid / self.g.free_volume(),
+                "over_outlet": int(over.sum())}
 
     def steady_stats(self) -> dict:
         rows = [r for r in self.rows if r["phase"] == "discharge"]
@@ -794,6 +816,7 @@ class ExchangerRun:
             "fill": getattr(self, "fill_state", None),
             "end": bed,
             "discharge": {"opened_at_s": book.t_open, "discharged_g": 1e3 * book.discharged_mass,
+                          "last_outflow_s": book.last_discharge_t if book.discharged_count else None,
                           "discharged_particles": book.discharged_count},
             "steady": self.steady_stats(),
             "residence_time": {"recycled": stats(book.residence_recycled), "initial": stats(book.residence)},

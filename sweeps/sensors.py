@@ -40,6 +40,16 @@ def area_velocities(pos, vel, radius, areas, depth, wall_layer_tol=0.25):
     return out
 
 
+def band_velocity(pos, vel, box, y0: float, y1: float) -> tuple[float, int]:
+    """Mean downward velocity [mm/s] of the particles whose centres lie in the x–z window ``box`` and at a
+    distance y0 <= y <= y1 [m] from the front (glass) wall y = 0: one depth band of a layered measurement.
+    Returns (mean, count); NaN when the band is empty."""
+    y = pos[:, 1]
+    sel = ((pos[:, 0] >= box.x0) & (pos[:, 0] <= box.x1) & (pos[:, 2] >= box.z0) & (pos[:, 2] <= box.z1)
+           & (y >= y0) & (y <= y1))
+    return (float(-1e3 * vel[sel, 2].mean()) if sel.any() else float("nan")), int(sel.sum())
+
+
 def mser_truncation(x, batch: int = 5) -> int:
     """MSER-5 warm-up truncation (White 1997): index where the steady part of ``x`` starts.
 

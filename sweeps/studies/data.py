@@ -37,7 +37,19 @@ Format (``assets/data/*.toml``)::
     poisson = 0.28                      # optional
     material = "silicon"                # optional label
     size_spread = 0.1                   # optional: radii uniform in r (1 ± spread) ...
-    size_distribution = "uniform_radius"  # ... the only distribution so far
+    size_distribution = "uniform_radius"  # ... or "discrete", sieve classes by number:
+    # psd_diameters_mm = [3.6, 4.0, 4.4]
+    # psd_number_fractions = [0.25, 0.5, 0.25]   # sum to 1
+
+    [apparatus.materials.glass]         # optional: the walls' moduli (the defaults otherwise; also .steel)
+    youngs_modulus = 63e9               # Pa
+    poisson = 0.22
+    density = 2500.0                    # kg/m3
+
+    [model]                             # optional: the contact and rolling model the data were measured
+    contact_model = "hertz_mindlin"     # against (a simulation set: the other code's); a prediction uses
+    rolling_model = "epsd"              # rolling_model and stiffness_scale where the caller's model
+    stiffness_scale = 1e-4              # does not set them
 
     [[observable]]
     name = "mass_flow"                  # unique in the set; the key of the prediction
@@ -54,12 +66,21 @@ Format (``assets/data/*.toml``)::
     rate_gps = [142.65, 140.64, 139.11]
 
 A discharge's setup may fix how it was run and averaged: ``settle_s`` (fill / settling time with the outlet
-closed before opening), ``discharge_s``, ``recycle`` (false: a batch discharge, nothing re-inserted at the
-top) and ``window_s = [t0, t1]`` (the averaging window in s after opening; default: the steady window found
-by MSER-5). A velocity observable's setup names an ``area`` ("a"–"d", derived from the tube layout) or an explicit box
-``x_mm = [x0, x1]``, ``z_mm = [z0, z1]`` (in the exchanger frame, z up from the slot), and the ``layer`` it was
-seen in: ``"wall"`` (the particles touching the glass wall, what a camera sees) or ``"bulk"``. Velocities are
-downward positive.
+closed before opening), ``settle_ke_j`` (the settling criterion: the fill ends once the mean kinetic energy
+per particle is below it, at the latest at ``settle_s``), ``discharge_s``, ``recycle`` (false: a batch
+discharge, nothing re-inserted at the top), ``jam_time_s`` (how long without outflow counts as stopped) and
+``window_s = [t0, t1]`` (the averaging window in s after opening; default: the steady window found by
+MSER-5). A velocity observable's setup names an ``area`` ("a"–"d", derived from the tube layout) or an
+explicit box ``x_mm = [x0, x1]``, ``z_mm = [z0, z1]`` (in the exchanger frame, z up from the slot), and
+either the ``layer`` it was seen in, ``"wall"`` (the particles touching the glass wall, what a camera sees)
+or ``"bulk"`` (a diameter or more from the front and back walls), or a depth band ``y_mm = [near, far]``
+(particle centres that far from the glass). Velocities are downward positive.
+
+Fill-state observables (``fill_particle_count``, ``fill_mass``, ``fill_packing_fraction``: solids volume
+over the apparatus' free volume) are those of the settled, struck-off fill at the opening. Clogging
+observables of a batch discharge (``recycle = false``): ``clogged`` (1 or 0), ``clog_time`` (the last
+outflow, s after opening) and ``discharged_mass`` (before the clog); "did not clog within the
+observation" is ``censored = "above"`` on the time or mass.
 
 Units: each quantity has one SI unit and a small set of accepted units (:data:`QUANTITIES`); angles are
 converted to radians, so the SI value of a repose angle is in rad. Setup keys carry their unit in the suffix
@@ -92,7 +113,18 @@ QUANTITIES: dict[str, tuple[str, dict[str, float], tuple[str, ...]]] = {
     "particle_density": ("kg/m3", {"kg/m3": 1.0, "g/cm3": 1e3, "g/ml": 1e3, "g/l": 1.0}, ("beaker",)),
     "repose_angle": ("rad", {"rad": 1.0, "deg": math.pi / 180.0}, ("repose",)),
     "rolling_time": ("s", {"s": 1.0, "ms": 1e-3, "min": 60.0}, ("rolling",)),
+    # the fill at the opening (settled, struck off at the rim)
+    "fill_particle_count": ("1", {"1": 1.0, "particles": 1.0}, ("discharge",)),
+    "fill_mass": ("kg", {"kg": 1.0, "g": 1e-3}, ("discharge",)),
+    "fill_packing_fraction": ("1", {"1": 1.0, "%": 1e-2}, ("discharge",)),
+    # clogging of a batch discharge (recycle = false)
+    "clogged": ("1", {"1": 1.0}, ("discharge",)),
+    "clog_time": ("s", {"s": 1.0, "min": 60.0}, ("discharge",)),
+    "discharged_mass": ("kg", {"kg": 1.0, "g": 1e-3}, ("discharge",)),
 }
+
+#: quantities of a clogging batch discharge: they need ``setup.recycle = false``
+CLOG_QUANTITIES = ("clogged", "clog_time", "discharged_mass")
 
 #: experiment -> allowed setup keys (units in the suffix)
 SETUP_KEYS: dict[str, frozenset[str]] = {
@@ -100,8 +132,8 @@ SETUP_KEYS: dict[str, frozenset[str]] = {
                           "bar_material", "releases"}),
     "repose": frozenset({"pot_diameter_mm", "pot_material", "particles_poured"}),
     "beaker": frozenset({"volume_ml", "beaker_diameter_mm", "beaker_material"}),
-    "discharge": frozenset({"outlet_width_mm", "area", "x_mm", "z_mm", "layer", "discharge_s", "settle_s",
-                            "recycle", "window_s"}),
+    "discharge": frozenset({"outlet_width_mm", "area", "x_mm", "z_mm", "layer", "y_mm", "discharge_s",
+                            "settle_s", "settle_ke_j", "jam_time_s", "recycle", "window_s"}),
 }
 
 WALL_MATERIALS = ("steel", "glass")
@@ -109,14 +141,20 @@ AREAS = ("a", "b", "c", "d")
 LAYERS = ("wall", "bulk")
 
 _SET_KEYS = {"name", "kind", "description", "source"}
-_TOP_KEYS = {"set", "apparatus", "particles", "observable"}
-_APPARATUS_KEYS = {"geometry", "note"}
+_TOP_KEYS = {"set", "apparatus", "particles", "observable", "model"}
+_APPARATUS_KEYS = {"geometry", "note", "materials"}
+_MATERIAL_NAMES = ("steel", "glass")
+_MATERIAL_KEYS = {"youngs_modulus", "poisson", "density"}
 _PARTICLE_KEYS = {"diameter_mm", "density", "youngs_modulus", "poisson", "material", "note", "size_spread",
-                  "size_distribution"}
+                  "size_distribution", "psd_diameters_mm", "psd_number_fractions"}
+#: [model]: the contact and rolling model the set was measured against or simulated with
+_MODEL_KEYS = {"contact_model", "rolling_model", "stiffness_scale", "note"}
+#: names of the normal-tangential contact laws (taichi_dem.contact; kept here so loading data does not import
+#: Taichi)
+CONTACT_MODELS = ("hertz_mindlin",)
 _OBS_KEYS = {"name", "quantity", "value", "uncertainty", "unit", "experiment", "setup", "note", "raw", "censored"}
 #: a censored value: the true value lies above / below ``value`` (e.g. a rolling time "> 30 s")
 CENSORED = ("above", "below")
-SIZE_DISTRIBUTIONS = ("uniform_radius",)
 _OBS_REQUIRED = ("name", "quantity", "value", "uncertainty", "unit", "experiment")
 
 
@@ -197,10 +235,10 @@ class Observable:
     def setup_key(self) -> tuple:
         """Hashable form of the setup: observables with equal keys share one experiment run.
 
-        The measurement-window keys of a discharge velocity (area, box, layer) do not change the run and are
+        The measurement-window keys of a discharge velocity (area, box, layer, depth band) do not change the run and are
         left out.
         """
-        skip = {"area", "x_mm", "z_mm", "layer"} if self.experiment == "discharge" else set()
+        skip = {"area", "x_mm", "z_mm", "layer", "y_mm"} if self.experiment == "discharge" else set()
         return (self.experiment,) + tuple(sorted((k, v) for k, v in self.setup.items() if k not in skip))
 
     def request(self) -> dict:
@@ -232,6 +270,13 @@ class MeasurementSet:
     description: str = ""
     source: str = ""
     path: str = ""
+    materials: Mapping = field(default_factory=FrozenMap)
+    model: Mapping = field(default_factory=FrozenMap)
+
+    def model_defaults(self) -> dict:
+        """The set's [model] as run-config model keys (``rolling_model``, ``stiffness_scale``): what a
+        prediction uses where the caller's model does not say (see :func:`merge_model`)."""
+        return {k: self.model[k] for k in ("rolling_model", "stiffness_scale") if k in self.model}
 
     def __getitem__(self, name: str) -> Observable:
         for o in self.observables:
@@ -252,7 +297,10 @@ class MeasurementSet:
     def apparatus(self) -> dict:
         """The set's apparatus and particles in the form the experiments take in ``setup``."""
         geom = self.geometry if isinstance(self.geometry, str) else _thaw(self.geometry)
-        return {"geometry": geom, "particles": dict(self.particles)}
+        out = {"geometry": geom, "particles": _thaw(self.particles)}
+        if self.materials:
+            out["materials"] = _thaw(self.materials)
+        return out
 
     def runs(self) -> list[tuple[str, dict]]:
         """One (experiment, setup) per distinct experiment setup, with the observables it must predict.
@@ -268,6 +316,11 @@ class MeasurementSet:
             setup = {**self.apparatus(), **dict(key[1:]), "observables": [o.request() for o in obs]}
             out.append((key[0], setup))
         return out
+
+
+def merge_model(mset: MeasurementSet, model: dict | None) -> dict:
+    """The caller's model over the set's [model] defaults (the caller's keys win)."""
+    return {**mset.model_defaults(), **dict(model or {})}
 
 
 def _thaw(m):
@@ -324,7 +377,7 @@ def _check_setup(exp: str, quantity: str, setup: dict, where: str, src: str) -> 
         if not 0 <= a < b:
             raise DataError(f"{src}: {where}.setup.window_s must satisfy 0 <= start < end, got {w!r}")
     for k, v in setup.items():
-        if k.endswith(("_mm", "_deg", "_ml", "_s")) and k not in ("x_mm", "z_mm", "window_s"):
+        if k.endswith(("_mm", "_deg", "_ml", "_s", "_j")) and k not in ("x_mm", "z_mm", "y_mm", "window_s"):
             x = _number(v, f"{where}.setup.{k}", src)
             if x <= 0 and k != "angle_deg":
                 raise DataError(f"{src}: {where}.setup.{k} must be > 0, got {v!r}")
@@ -350,12 +403,26 @@ def _check_setup(exp: str, quantity: str, setup: dict, where: str, src: str) -> 
                     raise DataError(f"{src}: {where}.setup.{k} must be increasing, got {v!r}")
         else:
             raise DataError(f"{src}: {where}.setup: a velocity needs an area (a-d) or a box (x_mm, z_mm)")
-        if setup.get("layer") not in LAYERS:
-            raise DataError(f"{src}: {where}.setup.layer must be one of {list(LAYERS)}, got {setup.get('layer')!r}")
+        if "y_mm" in setup:
+            if "layer" in setup:
+                raise DataError(f"{src}: {where}.setup: give either layer or a depth band y_mm, not both")
+            v = setup["y_mm"]
+            if not (isinstance(v, list) and len(v) == 2):
+                raise DataError(f"{src}: {where}.setup.y_mm must be [near, far] in mm from the glass, got {v!r}")
+            lo, hi = (_number(x, f"{where}.setup.y_mm", src) for x in v)
+            if not 0 <= lo < hi:
+                raise DataError(f"{src}: {where}.setup.y_mm must satisfy 0 <= near < far (mm from the glass), "
+                                f"got {v!r}")
+        elif setup.get("layer") not in LAYERS:
+            raise DataError(f"{src}: {where}.setup.layer must be one of {list(LAYERS)} (or give a depth band "
+                            f"y_mm), got {setup.get('layer')!r}")
     else:
-        for k in ("area", "x_mm", "z_mm", "layer"):
+        for k in ("area", "x_mm", "z_mm", "layer", "y_mm"):
             if k in setup:
                 raise DataError(f"{src}: {where}.setup.{k}: only a velocity observable has a measurement area")
+    if quantity in CLOG_QUANTITIES and setup.get("recycle", True) is not False:
+        raise DataError(f"{src}: {where}: a {quantity} is measured in a batch discharge: set "
+                        f"setup.recycle = false")
 
 
 def _observable(i: int, d, src: str) -> Observable:
@@ -394,10 +461,72 @@ def _observable(i: int, d, src: str) -> Observable:
     cens = d.get("censored", "")
     if cens not in ("",) + CENSORED:
         raise DataError(f"{src}: {label}: observable.censored must be one of {list(CENSORED)}, got {cens!r}")
+    if q == "clogged" and value not in (0.0, 1.0):
+        raise DataError(f"{src}: {label}: observable.value of a clogged observable must be 1 (clogged) or 0 "
+                        f"(did not clog), got {value}")
     f = units[d["unit"]]
     return Observable(name=d["name"], quantity=q, value=value, uncertainty=unc, unit=d["unit"], experiment=exp,
                       setup=_freeze(setup), value_si=value * f, uncertainty_si=unc * f, si_unit=si,
                       note=str(d.get("note", "")), raw=_freeze(raw), censored=cens)
+
+
+def _check_psd(p: Mapping, src: str) -> None:
+    """The size distribution: ``size_spread`` (uniform in r) or a discrete one (``psd_*`` lists)."""
+    from sweeps.config import ParticlesConfig
+    from taichi_dem.errors import ConfigError
+
+    keys = ("diameter_mm", "size_spread", "size_distribution", "psd_diameters_mm", "psd_number_fractions")
+    kw = {k: p[k] for k in keys if k in p}
+    for k in ("psd_diameters_mm", "psd_number_fractions"):
+        if k in kw:
+            if not isinstance(kw[k], list):
+                raise DataError(f"{src}: particles.{k} must be a list of numbers, got {kw[k]!r}")
+            kw[k] = tuple(_number(x, f"particles.{k}", src) for x in kw[k])
+    if "size_distribution" in kw and not isinstance(kw["size_distribution"], str):
+        raise DataError(f"{src}: particles.size_distribution must be a string, got {kw['size_distribution']!r}")
+    try:
+        ParticlesConfig(**kw)
+    except (ConfigError, TypeError) as e:
+        raise DataError(f"{src}: {e}") from None
+
+
+def _check_materials(block, src: str) -> Mapping:
+    """[apparatus.materials.steel | glass]: the walls' Young's modulus [Pa], Poisson ratio, density [kg/m³]."""
+    if not isinstance(block, dict):
+        raise DataError(f"{src}: apparatus.materials must be a table of steel / glass tables")
+    _unknown(block, _MATERIAL_NAMES, "apparatus.materials.", src)
+    out = {}
+    for name, m in block.items():
+        if not isinstance(m, dict):
+            raise DataError(f"{src}: apparatus.materials.{name} must be a table")
+        _unknown(m, _MATERIAL_KEYS, f"apparatus.materials.{name}.", src)
+        vals = {k: _number(v, f"apparatus.materials.{name}.{k}", src) for k, v in m.items()}
+        for k in ("youngs_modulus", "density"):
+            if k in vals and not vals[k] > 0:
+                raise DataError(f"{src}: apparatus.materials.{name}.{k} must be > 0, got {vals[k]}")
+        if "poisson" in vals and not -1 < vals["poisson"] < 0.5:
+            raise DataError(f"{src}: apparatus.materials.{name}.poisson must be in (-1, 0.5), got {vals['poisson']}")
+        out[name] = FrozenMap(vals)
+    return FrozenMap(out)
+
+
+def _check_model(block, src: str) -> Mapping:
+    """[model]: the contact law, rolling law and stiffness scale the data were measured against (a
+    simulation set: the other code's model)."""
+    from sweeps.config import ROLLING_MODELS
+
+    if not isinstance(block, dict):
+        raise DataError(f"{src}: [model] must be a table")
+    _unknown(block, _MODEL_KEYS, "model.", src)
+    if "contact_model" in block and block["contact_model"] not in CONTACT_MODELS:
+        raise DataError(f"{src}: model.contact_model {block['contact_model']!r} unknown; allowed: "
+                        f"{list(CONTACT_MODELS)}")
+    if "rolling_model" in block and block["rolling_model"] not in ROLLING_MODELS:
+        raise DataError(f"{src}: model.rolling_model {block['rolling_model']!r} unknown; allowed: "
+                        f"{list(ROLLING_MODELS)}")
+    if "stiffness_scale" in block and not 0 < _number(block["stiffness_scale"], "model.stiffness_scale", src) <= 1:
+        raise DataError(f"{src}: model.stiffness_scale must be in (0, 1], got {block['stiffness_scale']!r}")
+    return FrozenMap(block)
 
 
 def measurement_set_from_dict(data: dict, source: str = "<dict>") -> MeasurementSet:
@@ -437,11 +566,11 @@ def measurement_set_from_dict(data: dict, source: str = "<dict>") -> Measurement
     if "size_spread" in p and not 0 <= _number(p["size_spread"], "particles.size_spread", src) < 1:
         raise DataError(f"{src}: particles.size_spread must be in [0, 1) (radii r (1 ± spread)), got "
                         f"{p['size_spread']!r}")
-    if p.get("size_distribution", "uniform_radius") not in SIZE_DISTRIBUTIONS:
-        raise DataError(f"{src}: particles.size_distribution {p['size_distribution']!r} unknown; allowed: "
-                        f"{list(SIZE_DISTRIBUTIONS)}")
+    _check_psd(p, src)
     if "poisson" in p and not -1 < _number(p["poisson"], "particles.poisson", src) < 0.5:
         raise DataError(f"{src}: particles.poisson must be in (-1, 0.5), got {p['poisson']!r}")
+    materials = _check_materials(app.get("materials", {}), src)
+    model = _check_model(data.get("model", {}), src)
     obs_list = data["observable"]
     if not isinstance(obs_list, list) or not obs_list:
         raise DataError(f"{src}: [[observable]] must be a non-empty array of tables")
@@ -452,6 +581,7 @@ def measurement_set_from_dict(data: dict, source: str = "<dict>") -> Measurement
             raise DataError(f"{src}: duplicate observable.name {o.name!r}")
         seen.add(o.name)
     return MeasurementSet(name=s["name"], kind=kind, geometry=geom, particles=_freeze(p), observables=obs,
+                          materials=materials, model=model,
                           description=str(s.get("description", "")), source=str(s.get("source", "")),
                           path=source if source != "<dict>" else "")
 

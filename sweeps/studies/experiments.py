@@ -51,23 +51,38 @@ def _particles(setup: dict):
     p = dict(setup.get("particles", {}))
     keep = {k: float(p[k]) for k in ("diameter_mm", "size_spread", "density", "youngs_modulus", "poisson")
             if k in p}
+    if "size_distribution" in p:
+        keep["size_distribution"] = str(p["size_distribution"])
+    for k in ("psd_diameters_mm", "psd_number_fractions"):
+        if k in p:
+            keep[k] = tuple(float(x) for x in p[k])
     return ParticlesConfig(**keep)
 
 
+def _materials(setup: dict):
+    """The wall materials of the apparatus (``setup["materials"]``: steel / glass moduli), else the defaults."""
+    import dataclasses
+
+    from sweeps.config import MaterialsConfig, from_dict
+
+    given = dict(setup.get("materials") or {})
+    base = dataclasses.asdict(MaterialsConfig())
+    return from_dict(MaterialsConfig, {k: {**base[k], **dict(v)} for k, v in given.items()}, "materials")
+
+
 def _radii(pc, n: int, rng) -> np.ndarray | float:
-    """Particle radii: uniform in r (1 ± size_spread) (``particles.size_spread``), or the scalar r."""
-    if pc.size_spread > 0:
-        return pc.radius * (1 + pc.size_spread * rng.uniform(-1, 1, n))
+    """Particle radii from the distribution (:meth:`sweeps.config.ParticlesConfig.draw_radii`), or the
+    scalar r of a monosized set."""
+    if pc.size_distribution == "discrete" or pc.size_spread > 0:
+        return pc.draw_radii(n, rng)
     return pc.radius
 
 
-def _materials_and_interactions(mc, pc):
+def _materials_and_interactions(mc, pc, mats):
     """Particle, steel and glass materials (Young's moduli × stiffness_scale) and their three pairs."""
-    from sweeps.config import MaterialsConfig
     from taichi_dem import Interaction, Material
 
     s = mc.stiffness_scale
-    mats = MaterialsConfig()
     materials = [Material("particle", pc.density, pc.youngs_modulus * s, pc.poisson),
                  Material("steel", mats.steel.density, mats.steel.youngs_modulus * s, mats.steel.poisson),
                  Material("glass", mats.glass.density, mats.glass.youngs_modulus * s, mats.glass.poisson)]
@@ -192,7 +207,7 @@ def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0,
     bar = setup.get("bar_material", "steel")
     beta = 0.5 * (math.pi - flange)
     r = pc.radius
-    mats, inter = _materials_and_interactions(mc, pc)
+    mats, inter = _materials_and_interactions(mc, pc, _materials(setup))
     walls = [Plane((0, 0, 0), (0, math.sin(beta), math.cos(beta)), bar, name="flange_left"),
              Plane((0, 0, 0), (0, -math.sin(beta), math.cos(beta)), bar, name="flange_right")]
     runtime.reset()
@@ -272,19 +287,19 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0,
 
     mc, pc = _model(model), _particles(setup)
     rng = np.random.default_rng(seed)
-    d, r = 2 * pc.radius, pc.radius
+    d = 2 * pc.radius
     mat = setup.get("beaker_material", "glass")
     if size == "full":
         rb = 0.5 * float(setup.get("beaker_diameter_mm", 85.0)) * 1e-3
         level = float(setup.get("volume_ml", 500.0)) * 1e-6 / (math.pi * rb**2)
     else:
         rb, level = 5 * d, 10 * d
-    spacing = 1.1 * d * (1 + pc.size_spread)
+    r_max = pc.r_max
+    spacing = 2.2 * r_max
     z_fill = (level + 3 * d) * 0.62 / ((math.pi / 6) / (spacing / d) ** 3)
-    r_max = r * (1 + pc.size_spread)
     pts = _lattice_in_cylinder(rb - 1.15 * r_max, 1.1 * r_max, z_fill, spacing, rng, 0.1 * d)
     height = z_fill + 4 * d
-    mats, inter = _materials_and_interactions(mc, pc)
+    mats, inter = _materials_and_interactions(mc, pc, _materials(setup))
     walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
              Cylinder((0, 0, 0.5 * height), (0, 0, 1), rb, height, mat, name="beaker", inside=True)]
     runtime.reset()
@@ -352,7 +367,7 @@ def run_repose(model: dict, setup: dict, size: str = "full", seed: int = 0,
     cone_h = rp * math.tan(math.radians(25.0))
     n_total = int(setup.get("particles_poured", 0.6 * math.pi * rp**2 * (base_h + cone_h / 3) / v_p))
     height = base_h + cone_h + 12 * d
-    mats, inter = _materials_and_interactions(mc, pc)
+    mats, inter = _materials_and_interactions(mc, pc, _materials(setup))
     walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),
              Cylinder((0, 0, 0.5 * height), (0, 0, 1), rp, height, mat, name="pot", inside=True)]
     runtime.reset()
@@ -421,19 +436,50 @@ def _preset_outlet_mm(geom: str) -> float:
     return float(read_toml(p, ValueError, "geometry file")["outlet_width_mm"])
 
 
-def _box_sampler(boxes, depth: float, rows: list):
-    """A sampler for :meth:`sweeps.run.ExchangerRun.add_sampler` that records the downward velocities in
-    explicit x–z boxes, measured as the run measures its areas, one row per sample."""
-    from sweeps.sensors import area_velocities
+def _probe_sampler(probes, depth: float, rows: list):
+    """A sampler for :meth:`sweeps.run.ExchangerRun.add_sampler` that records, one row per sample, the
+    downward velocity of each probe ``(key, AreaBox, layer)``: layer "wall" / "bulk" as the run measures its
+    areas, or a depth band ``(y0, y1)`` [m] from the glass (:func:`sweeps.sensors.band_velocity`)."""
+    from sweeps.sensors import area_velocities, band_velocity
+
+    layered = [(k, b, lay) for k, b, lay in probes if isinstance(lay, str)]
 
     def sample(t, phase, pos, vel, rad):
-        av = area_velocities(pos, vel, rad, boxes, depth)
         row = {"t_s": t, "phase": phase}
-        for name, (vw, _, vb, _) in av.items():
-            row[f"{name}_wall"], row[f"{name}_bulk"] = vw, vb
+        av = area_velocities(pos, vel, rad, [b for _, b, _ in layered], depth) if layered else {}
+        for k, b, lay in layered:
+            vw, _, vb, _ = av[b.name]
+            row[k] = vw if lay == "wall" else vb
+        for k, b, lay in probes:
+            if not isinstance(lay, str):
+                row[k] = band_velocity(pos, vel, b, *lay)[0]
         rows.append(row)
 
     return sample
+
+
+def _probe(k: int, q: dict, g):
+    """The probe of a velocity request measured by the sampler: an explicit box, or an area with a depth band."""
+    from geometry.exchanger import velocity_areas
+    from sweeps.sensors import AreaBox
+
+    key = f"probe{k}"
+    if "x_mm" in q:
+        box = AreaBox(key, q["x_mm"][0] * 1e-3, q["x_mm"][1] * 1e-3, q["z_mm"][0] * 1e-3, q["z_mm"][1] * 1e-3)
+    else:
+        areas = velocity_areas(g)
+        if q["area"] not in areas:
+            raise ValueError(f"observable {q['name']!r}: the geometry has no area {q['area']!r}; it has "
+                             f"{sorted(areas)}")
+        b = areas[q["area"]]
+        box = AreaBox(key, b.x0, b.x1, b.z0, b.z1)
+    layer = (q["y_mm"][0] * 1e-3, q["y_mm"][1] * 1e-3) if "y_mm" in q else q["layer"]
+    return key, box, layer
+
+
+def _sampled(q: dict) -> bool:
+    """Whether a velocity request is measured by the probe sampler (not by the run's own area series)."""
+    return q["quantity"] == "velocity" and ("x_mm" in q or "y_mm" in q)
 
 
 def window_stats(series, t_open: float, window_s) -> dict:
@@ -490,6 +536,11 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
     model: its outlet is widened against clogging) whatever the apparatus, 0.3 s settling, 1.0 s discharge;
     for smoke tests only. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
 
+    The setup may also give ``settle_ke_j`` (the settling criterion, :class:`sweeps.config.RunSection`),
+    ``jam_time_s`` (how long without outflow counts as stopped) and, for a velocity, a depth band ``y_mm``
+    from the glass instead of a layer. Fill-state (:func:`fill_values`) and clogging (:func:`clog_values`)
+    observables are read from the run's summary.
+
     Default names: ``mass_flow``, ``particles``, ``discharge_jammed``, ``v_{a..d}_{wall,bulk}``. Requested
     mass-flow and velocity observables (area or box) also get ``<name>.err``: the batch-mean standard error of the
     steady window (the simulation's statistical uncertainty, σ_pred in :mod:`sweeps.studies.validate`).
@@ -497,14 +548,12 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
     _check_size(size)
     from sweeps.config import RunConfig, from_dict
     from sweeps.run import ExchangerRun
-    from sweeps.sensors import AreaBox, batch_mean
+    from sweeps.sensors import batch_mean
     from taichi_dem import runtime
 
     mc, pc = _model(model), _particles(setup)
     reqs = setup.get("observables") or []
-    box_reqs = [q for q in reqs if "x_mm" in q]
-    boxes = [AreaBox(f"box{k}", q["x_mm"][0] * 1e-3, q["x_mm"][1] * 1e-3, q["z_mm"][0] * 1e-3, q["z_mm"][1] * 1e-3)
-             for k, q in enumerate(box_reqs)]
+    probe_reqs = [q for q in reqs if _sampled(q)]
     tmp = None
     if setup.get("out_dir"):
         out = Path(setup["out_dir"])
@@ -519,6 +568,9 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
                "recycle": bool(setup.get("recycle", True)),
                "discharge_s": (min(1.0, float(setup.get("discharge_s", 1.0))) if size == "small"
                                else float(setup.get("discharge_s", 5.0)))}
+        for k in ("settle_ke_j", "jam_time_s"):
+            if k in setup:
+                run[k] = float(setup[k])
         if size == "small":
             # one thread and one chunk: the bits, and so the stored result, do not depend on the cores a
             # run gets (a diagnosis shares its runs between machines, workers and test processes)
@@ -529,12 +581,13 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
         elif delta != 0.0:
             run["outlet_width_mm"] = _preset_outlet_mm(geom) + delta
         cfg = from_dict(RunConfig, {"run": run, "output": {"frame_interval_s": 0.0}})
-        cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=cfg.materials, output=cfg.output)
+        cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=_materials(setup), output=cfg.output)
         runtime.reset()
         runner = ExchangerRun(cfg, out)
-        box_rows: list[dict] = []
-        if boxes:
-            runner.add_sampler(_box_sampler(boxes, runner.g.depth, box_rows))
+        probes = {id(q): _probe(k, q, runner.g) for k, q in enumerate(probe_reqs)}
+        probe_rows: list[dict] = []
+        if probes:
+            runner.add_sampler(_probe_sampler(list(probes.values()), runner.g.depth, probe_rows))
         summary = runner.execute()
         runtime.reset()
         if "window_s" in setup and summary["status"] == "ok":
@@ -549,7 +602,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
               "particle_count": st["particles"]["mean"] if ok else float((summary.get("end") or {}).get(
                   "particles", math.nan)),
               "discharge_jammed": 0.0 if summary["status"] == "ok" else 1.0,
-              "packing_fraction": float((summary.get("end") or {}).get("packing_fraction", math.nan))}
+              "packing_fraction": float((summary.get("end") or {}).get("packing_fraction", math.nan)),
+              **fill_values(summary), **clog_values(summary)}
     areas = st.get("area_velocity_mm_s", {}) if ok else {}
 
     def area_v(a, layer, key="mean"):
@@ -562,13 +616,12 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
             for layer in ("wall", "bulk"):
                 out_d[f"v_{a}_{layer}"] = area_v(a, layer)
         return out_d
-    res, k_box = {}, 0
+    res = {}
     for q in reqs:
         if q["quantity"] == "velocity":
-            if "x_mm" in q:
-                col = f"box{k_box}_{q['layer']}"
-                k_box += 1
-                rows = [rw[col] for rw in box_rows
+            if _sampled(q):
+                key = probes[id(q)][0]
+                rows = [rw[key] for rw in probe_rows
                         if rw["phase"] == "discharge" and ok
                         and st["start_s"] - 1e-9 <= rw["t_s"] <= st.get("end_s", math.inf) + 1e-9]
                 bm = batch_mean(rows) if rows else (math.nan, math.nan, 0)
@@ -584,6 +637,35 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
         else:
             raise ValueError(f"observable {q['name']!r}: discharge cannot predict a {q['quantity']}")
     return res
+
+
+def fill_values(summary: dict) -> dict[str, float]:
+    """The fill-state observables of a run's summary: particle count, mass [kg] and packing over the free
+    volume at the opening (the settled, struck-off fill)."""
+    f = summary.get("fill") or {}
+    return {"fill_particle_count": float(f.get("particles", math.nan)),
+            "fill_mass": float(f.get("mass_kg", math.nan)),
+            "fill_packing_fraction": float(f.get("packing_fraction_free_volume", math.nan))}
+
+
+def clog_values(summary: dict) -> dict[str, float]:
+    """The clogging observables of a run's summary (a batch discharge).
+
+    ``clogged`` is 1 when the outflow stopped (the run jammed: no outflow for ``run.jam_time_s``) with
+    particles still over the slot (an arch; an emptied bin leaves none there), else 0. ``clog_time`` [s after
+    opening] is the time of the last outflow and ``discharged_mass`` [kg] the mass that left before the
+    clog; for a run that did not clog both are +inf, "above the observation" (a censored value: the
+    diagnosis leaves such a run out of those features' surfaces).
+    """
+    dis, end = summary.get("discharge") or {}, summary.get("end") or {}
+    clogged = summary.get("status") == "jammed" and int(end.get("over_outlet", 0)) > 0
+    t_open, t_last = dis.get("opened_at_s"), dis.get("last_outflow_s")
+    if clogged:
+        t = (t_last - t_open) if (t_last is not None and t_open is not None) else 0.0
+        mass = 1e-3 * float(dis.get("discharged_g", 0.0))
+    else:
+        t = mass = math.inf
+    return {"clogged": 1.0 if clogged else 0.0, "clog_time": float(t), "discharged_mass": float(mass)}
 
 
 #: experiment name (as in measurement sets) -> function

@@ -8,12 +8,15 @@ observables (nothing is lost; the map is invertible) that puts the common level 
 
 * per discharge setup, ``level`` = ln Q (the mass flow; without one, the mean ln v of the bulk velocities);
 * per velocity box with both layers, ``wall_ratio:<box>`` = ln v_wall − ln v_bulk (glass friction's
-  signature; the level cancels);
+  signature; the level cancels); a box measured in depth bands from the glass (``y_mm``) gives
+  ``wall_ratio:<box>:<band>`` = ln v_band − ln v_deepest for each band but the deepest (the bulk when
+  measured): the velocity profile away from the glass;
 * per velocity box, ``share:<box>`` = ln v_bulk − ln Q (or ln v_wall − ln Q without a bulk layer): where the
   flow goes, the level cancels;
 * a rolling time as 1/t² [s⁻²], proportional to the acceleration, linear in μr in the V-groove theory and 0
   for a sphere that does not roll (a censored value: the true acceleration is ≤ 0);
-* everything else (packing, bulk density, repose angle) as it is.
+* clogging times and discharged masses as ln x;
+* everything else (packing, bulk density, repose angle, fill state, clogged or not) as it is.
 
 Measurement covariance: Σ_meas = J diag(σ_i²) Jᵀ with J the Jacobian of the map at the measured values
 (measurement errors of different observables independent). A censored measurement (``censored =
@@ -27,7 +30,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-_LOG = ("mass_flow", "velocity")
+#: quantities mapped to ln x: flows, velocities and the clogging times and masses (which span decades; a run
+#: that did not clog predicts +inf, "above the observation", which leaves it out of those surfaces)
+_LOG = ("mass_flow", "velocity", "clog_time", "discharged_mass")
 
 
 @dataclass(frozen=True)
@@ -109,6 +114,30 @@ def dtransform(quantity: str, x: float) -> float:
     return 1.0
 
 
+def _layer_id(req) -> str:
+    """``wall`` / ``bulk``, or a depth band ``y<near>-<far>`` (mm from the glass)."""
+    if "y_mm" in req:
+        return "y{:g}-{:g}".format(*req["y_mm"])
+    return str(req["layer"])
+
+
+def _depth_order(layer: str) -> float:
+    """Glass side first: the wall layer, then bands by their near edge, the bulk last."""
+    if layer == "wall":
+        return -1.0
+    if layer == "bulk":
+        return math.inf
+    return float(layer[1:].split("-")[0])
+
+
+def _reference(layers: dict[str, str]) -> str:
+    """The observable a box's other layers are compared with: the bulk, else its deepest band, else the wall."""
+    if "bulk" in layers:
+        return layers["bulk"]
+    bands = sorted((lay for lay in layers if lay != "wall"), key=_depth_order)
+    return layers[bands[-1]] if bands else layers["wall"]
+
+
 def _box_id(setup) -> str:
     if "area" in setup:
         return str(setup["area"])
@@ -131,21 +160,30 @@ def feature_map(ms) -> FeatureMap:
         boxes: dict[str, dict[str, str]] = {}
         for r in reqs:
             if r["quantity"] == "velocity":
-                boxes.setdefault(_box_id(r), {})[r["layer"]] = r["name"]
+                boxes.setdefault(_box_id(r), {})[_layer_id(r)] = r["name"]
         if flows:
             level = ((flows[0], 1.0),)
         else:
-            ref = [b.get("bulk", b.get("wall")) for b in boxes.values()]
+            ref = [_reference(b) for b in boxes.values()]
             level = tuple((n, 1.0 / len(ref)) for n in ref)
         if flows or boxes:
             feats.append(Feature(f"level:{flows[0] if flows else 'velocity'}", level, "level", group))
         for f in flows[1:]:
             feats.append(Feature(f"flow:{f}", ((f, 1.0), (flows[0], -1.0)), "share", group))
         for bid, layers in boxes.items():
+            order, ref = sorted(layers, key=_depth_order), _reference(layers)
             if "wall" in layers and "bulk" in layers:
                 feats.append(Feature(f"wall_ratio:{bid}", ((layers["wall"], 1.0), (layers["bulk"], -1.0)),
                                      "wall_ratio", group))
-            ref = layers.get("bulk", layers.get("wall"))
+            # each depth band against the deepest layer of its box: the velocity profile from the glass
+            for lay in order:
+                if lay in ("wall", "bulk") or layers[lay] == ref:
+                    continue
+                feats.append(Feature(f"wall_ratio:{bid}:{lay}", ((layers[lay], 1.0), (ref, -1.0)), "wall_ratio",
+                                     group))
+            if ref != layers.get("bulk") and "wall" in layers and layers["wall"] != ref:
+                feats.append(Feature(f"wall_ratio:{bid}:wall", ((layers["wall"], 1.0), (ref, -1.0)), "wall_ratio",
+                                     group))
             if flows:
                 feats.append(Feature(f"share:{bid}", ((ref, 1.0), (flows[0], -1.0)), "share", group))
             elif len(level) > 1:

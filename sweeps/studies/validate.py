@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from sweeps.studies.data import QUANTITIES, MeasurementSet, load_measurements
+from sweeps.studies.data import QUANTITIES, MeasurementSet, load_measurements, merge_model
 
 Experiments = Mapping[str, Callable[..., dict]]
 
@@ -172,12 +172,13 @@ def predict(mset: MeasurementSet, model: dict | None = None, knobs: Mapping[str,
     exps = _experiments(experiments)
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     want = set(names) if names is not None else None
+    merged = merge_model(mset, model)  # the set's [model] where the caller's does not say
     out: dict[str, float] = {}
     for exp, setup in mset.runs():
         reqs = setup["observables"]
         if want is not None and not any(r["name"] in want for r in reqs):
             continue
-        res = cache.run(exps, exp, apply_knobs(setup, knobs), dict(model or {}), size, seed)
+        res = cache.run(exps, exp, apply_knobs(setup, knobs), merged, size, seed)
         for r in reqs:
             out[r["name"]] = res[r["name"]]
             if r["name"] + ".err" in res:

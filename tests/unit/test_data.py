@@ -106,6 +106,25 @@ def edit(fn):
     (lambda d: d["observable"][0]["setup"].update(window_s=3.0), "setup.window_s"),
     (lambda d: d["observable"][0]["setup"].update(recycle="no"), "setup.recycle"),
     (lambda d: d["observable"][0]["setup"].update(settle_s=-1.0), "setup.settle_s"),
+    (lambda d: d["observable"][0]["setup"].update(settle_ke_j=0.0), "setup.settle_ke_j"),
+    (lambda d: d["observable"][1]["setup"].update(y_mm=[0.0, 4.0]), "either layer or a depth band"),
+    (lambda d: d["observable"][1]["setup"].pop("layer") and d["observable"][1]["setup"].update(y_mm=[4.0, 2.0]),
+     "setup.y_mm"),
+    (lambda d: d["observable"][0]["setup"].update(y_mm=[0.0, 4.0]), "setup.y_mm: only a velocity"),
+    (lambda d: d["observable"][0].update(quantity="clog_time", unit="s"), "setup.recycle = false"),
+    (lambda d: d["observable"][0].update(quantity="clogged", unit="1", value=0.5) or
+     d["observable"][0]["setup"].update(recycle=False), "clogged observable must be 1"),
+    (lambda d: d["particles"].update(size_distribution="discrete"), "psd_diameters_mm"),
+    (lambda d: d["particles"].update(size_distribution="discrete", psd_diameters_mm=[3.8, 4.2],
+                                     psd_number_fractions=[0.5, 0.6]), "sum to 1"),
+    (lambda d: d["particles"].update(psd_diameters_mm=[3.8, 4.2]), "size_distribution = 'discrete'"),
+    (lambda d: d["apparatus"].update(materials={"wood": {}}), "apparatus.materials.'wood'"),
+    (lambda d: d["apparatus"].update(materials={"glass": {"youngs_modulus": -1.0}}),
+     "apparatus.materials.glass.youngs_modulus"),
+    (lambda d: d["apparatus"].update(materials={"glass": {"hardness": 1.0}}), "apparatus.materials.glass.'hardness'"),
+    (lambda d: d.update(model={"rolling_model": "magic"}), "model.rolling_model"),
+    (lambda d: d.update(model={"contact_model": "linear_spring"}), "model.contact_model"),
+    (lambda d: d.update(model={"damping": 0.1}), "model.'damping'"),
 ])
 def test_validation_errors_name_the_key(change, key):
     with pytest.raises(DataError, match=key.replace(".", r"\.").replace("(", r"\(")):
@@ -171,3 +190,94 @@ def test_window_stats_average_a_fixed_window(tmp_path):
 def test_missing_file():
     with pytest.raises(DataError, match="no measurement set"):
         load_measurements("nope")
+
+
+def test_depth_bands_clogging_fill_state_psd_moduli_and_model():
+    """What the data are, said in the set: every new block loads, converts and reaches the experiments."""
+    def change(d):
+        d["observable"][1]["setup"] = {"area": "a", "y_mm": [0.0, 4.0]}
+        d["observable"][2]["setup"] = {"area": "a", "y_mm": [12.0, 20.0]}
+        d["observable"] += [
+            {"name": "n_fill", "quantity": "fill_particle_count", "value": 89000.0, "uncertainty": 500.0,
+             "unit": "particles", "experiment": "discharge", "setup": {"settle_ke_j": 1e-9, "settle_s": 2.0}},
+            {"name": "m_fill", "quantity": "fill_mass", "value": 11000.0, "uncertainty": 50.0, "unit": "g",
+             "experiment": "discharge", "setup": {"settle_ke_j": 1e-9, "settle_s": 2.0}},
+            {"name": "clog", "quantity": "clogged", "value": 1.0, "uncertainty": 0.5, "unit": "1",
+             "experiment": "discharge", "setup": {"recycle": False, "outlet_width_mm": 7.0, "jam_time_s": 2.0}},
+            {"name": "t_clog", "quantity": "clog_time", "value": 12.0, "uncertainty": 0.5, "unit": "s",
+             "experiment": "discharge", "setup": {"recycle": False, "outlet_width_mm": 7.0, "jam_time_s": 2.0}},
+            {"name": "m_clog", "quantity": "discharged_mass", "value": 850.0, "uncertainty": 5.0, "unit": "g",
+             "experiment": "discharge", "censored": "above",
+             "setup": {"recycle": False, "outlet_width_mm": 7.0, "jam_time_s": 2.0}}]
+        d["particles"].update(size_distribution="discrete", psd_diameters_mm=[3.8, 4.0, 4.2],
+                              psd_number_fractions=[0.25, 0.5, 0.25])
+        d["apparatus"]["materials"] = {"glass": {"youngs_modulus": 70e9, "poisson": 0.23}}
+        d["model"] = {"contact_model": "hertz_mindlin", "rolling_model": "constant_torque",
+                      "stiffness_scale": 1e-3}
+
+    s = measurement_set_from_dict(edit(change))
+    assert s["v_a_wall"].setup["y_mm"] == (0.0, 4.0) and "layer" not in s["v_a_wall"].setup
+    from sweeps.studies.features import feature_map
+
+    # two depth bands of one area: the near band against the deep one is a feature of its own
+    assert "wall_ratio:a:y0-4" in feature_map(s).names
+    assert s["m_fill"].value_si == pytest.approx(11.0) and s["m_clog"].value_si == pytest.approx(0.85)
+    assert s["m_clog"].censored == "above"
+    runs = {tuple(sorted(r["name"] for r in setup["observables"])): setup for _, setup in s.runs()}
+    clog = runs[("clog", "m_clog", "t_clog")]  # the batch discharge is one run of its own
+    assert clog["recycle"] is False and clog["jam_time_s"] == 2.0
+    assert runs[("m_fill", "n_fill")]["settle_ke_j"] == 1e-9
+    app = s.apparatus()
+    assert app["materials"] == {"glass": {"youngs_modulus": 70e9, "poisson": 0.23}}
+    assert app["particles"]["psd_number_fractions"] == [0.25, 0.5, 0.25]
+    from sweeps.studies.data import merge_model
+    from sweeps.studies.experiments import _materials, _particles
+
+    # the caller's model wins over the set's; the set's fills what the caller leaves
+    assert merge_model(s, {"rolling_model": "epsd"}) == {"rolling_model": "epsd", "stiffness_scale": 1e-3}
+    pc, mats = _particles(app), _materials(app)
+    assert pc.size_distribution == "discrete" and pc.r_max == pytest.approx(2.1e-3)
+    assert mats.glass.youngs_modulus == 70e9 and mats.glass.density == 2500.0  # density: the default
+    assert mats.steel.youngs_modulus == 200e9
+
+
+def test_discrete_psd_draws_its_number_fractions():
+    from sweeps.config import ParticlesConfig
+
+    pc = ParticlesConfig(size_distribution="discrete", psd_diameters_mm=(3.0, 5.0), psd_number_fractions=(0.2, 0.8))
+    r = pc.draw_radii(20000, np.random.default_rng(1))
+    assert set(np.unique(r)) == {1.5e-3, 2.5e-3}
+    frac = float(np.mean(r == 2.5e-3))
+    assert abs(frac - 0.8) < 4 * math.sqrt(0.8 * 0.2 / 20000)  # binomial, 4 σ
+    # the uniform law is what it was: the same stream of draws, radii r (1 ± spread)
+    u = ParticlesConfig(size_spread=0.1).draw_radii(5, np.random.default_rng(3))
+    assert np.allclose(u, 2e-3 * (1 + 0.1 * np.random.default_rng(3).uniform(-1, 1, 5)))
+    assert ParticlesConfig(size_spread=0.1).r_max == pytest.approx(2.2e-3)
+
+
+def test_band_velocity_against_brute_force():
+    from sweeps.sensors import AreaBox, band_velocity
+
+    rng = np.random.default_rng(0)
+    pos = rng.uniform([0, 0, 0], [0.08, 0.02, 0.14], (5000, 3))
+    vel = rng.normal(size=(5000, 3))
+    box = AreaBox("b", 0.01, 0.05, 0.03, 0.09)
+    v, n = band_velocity(pos, vel, box, 0.004, 0.008)
+    sel = [i for i in range(5000) if 0.01 <= pos[i, 0] <= 0.05 and 0.03 <= pos[i, 2] <= 0.09
+           and 0.004 <= pos[i, 1] <= 0.008]
+    assert n == len(sel) and v == pytest.approx(-1e3 * vel[sel, 2].mean(), rel=1e-12)
+    assert math.isnan(band_velocity(pos, vel, box, 0.03, 0.04)[0])
+
+
+def test_clog_values_tell_a_clog_from_an_emptied_bin():
+    from sweeps.studies.experiments import clog_values, fill_values
+
+    base = {"discharge": {"opened_at_s": 0.5, "last_outflow_s": 3.25, "discharged_g": 420.0}}
+    clog = clog_values({**base, "status": "jammed", "end": {"over_outlet": 7}})
+    assert clog == {"clogged": 1.0, "clog_time": pytest.approx(2.75), "discharged_mass": pytest.approx(0.42)}
+    empty = clog_values({**base, "status": "jammed", "end": {"over_outlet": 0}})
+    flowing = clog_values({**base, "status": "ok", "end": {"over_outlet": 30}})
+    for v in (empty, flowing):  # did not clog: the time and mass are above the observation
+        assert v["clogged"] == 0.0 and v["clog_time"] == math.inf and v["discharged_mass"] == math.inf
+    f = fill_values({"fill": {"particles": 900, "mass_kg": 0.11, "packing_fraction_free_volume": 0.58}})
+    assert f == {"fill_particle_count": 900.0, "fill_mass": 0.11, "fill_packing_fraction": 0.58}
