@@ -392,7 +392,7 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
              replicates: Annotated[int, typer.Option("--replicates", min=2,
                                                      help="Baseline runs with independent fill seeds")] = 4,
              design_points: Annotated[int, typer.Option("--design-points", min=0,
-                                                        help="Space-filling design nodes over the candidates")] = 16,
+                                                        help="Space-filling design nodes over the candidates")] = 20,
              margin: Annotated[float, typer.Option("--margin", help="Score margin a cause must win by")] = 4.0,
              pairs: Annotated[bool, typer.Option("--pairs/--no-pairs", help="Also two effects at once")] = True,
              data_realisations: Annotated[float, typer.Option(
@@ -401,6 +401,9 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
              self_test: Annotated[bool, typer.Option(
                  "--self-test", help="Measure the error rates: hidden effects and controls on the mini rig")] = False,
              controls: Annotated[int, typer.Option("--controls", help="Self-test: control sets")] = 2,
+             reference_design_points: Annotated[int | None, typer.Option(
+                 "--reference-design-points", min=1,
+                 help="Self-test: set the hidden values with the emulator of a design this large")] = None,
              strength: Annotated[list[float] | None, typer.Option(
                  "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
              store: StoreOpt = None, no_store: NoStoreOpt = False, arch: ArchOpt = None, jobs: JobsOpt = 1,
@@ -413,7 +416,7 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
                       margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)),
-                      store=_run_store(store, no_store), arch=arch)
+                      reference_design_points=reference_design_points, store=_run_store(store, no_store), arch=arch)
         return
     if data is None:
         _fail("diagnose needs a measurement set (or --self-test)")

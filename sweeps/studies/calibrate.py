@@ -70,7 +70,10 @@ _PAIRS = ("particle_particle", "particle_steel", "particle_glass")
 #: fittable parameters: name -> Parameter (bounds, scale)
 PARAMETERS: dict[str, Parameter] = {}
 for _pair in _PAIRS + ("all",):
-    PARAMETERS[f"{_pair}.friction"] = Parameter(0.05, 1.0, "linear", "Coulomb sliding friction μs")
+    # log scale: a friction coefficient's range spans a factor 20, and the slip of a layer at a wall answers
+    # to μ multiplicatively (its shear stress against μ σ_n), steeply at low μ; in log μ the low side, where
+    # the response is steep, gets its share of a design's nodes and a quadratic follows it
+    PARAMETERS[f"{_pair}.friction"] = Parameter(0.05, 1.0, "log", "Coulomb sliding friction μs")
     PARAMETERS[f"{_pair}.rolling_friction"] = Parameter(0.0, 0.032, "linear",
                                                         "rolling resistance μr (< tan 2.7°/√2 = 0.033: the "
                                                         "seed bar stops rolling above it)")

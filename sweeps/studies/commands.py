@@ -90,7 +90,7 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, observables: list[str] | None = None, cache: str | None = None,
-                 replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
+                 replicates: int = 4, design_points: int = 20, margin: float = 4.0, pairs: bool = True,
                  data_realisations: float = 1.0, store=None, arch: str | None = None, executor=None) -> str:
     from sweeps.studies.diagnose import diagnose, markdown
     from sweeps.studies.experiments import with_arch
@@ -105,9 +105,10 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
 
 
 def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 0, cache: str | None = None,
-                 replicates: int = 4, design_points: int = 16, margin: float = 4.0, pairs: bool = True,
+                 replicates: int = 4, design_points: int = 20, margin: float = 4.0, pairs: bool = True,
                  strengths: tuple[float, ...] = (3.0, 6.0), controls: int = 2, data_seed: int = 10_000,
-                 candidates: list[str] | None = None, store=None, arch: str | None = None) -> str:
+                 candidates: list[str] | None = None, store=None, arch: str | None = None,
+                 reference_design_points: int | None = None) -> str:
     """The diagnosis' error rates on the mini-rig layout (:mod:`sweeps.studies.selftest`)."""
     from sweeps.studies import blindset
     from sweeps.studies.experiments import with_arch
@@ -115,7 +116,8 @@ def cmd_selftest(out: Path = Path("selftest"), size: str = "small", seed: int = 
 
     r = self_test(blindset.layout(), blindset.MODEL, size=size, candidates=candidates, strengths=strengths,
                   controls=controls, seed=seed, data_seed=data_seed, cache=_cache(cache, store), replicates=replicates,
-                  design_points=design_points, margin=margin, pairs=pairs, experiments=with_arch(arch))
+                  design_points=design_points, reference_design_points=reference_design_points, margin=margin,
+                  pairs=pairs, experiments=with_arch(arch))
     _write(out, "selftest", r, markdown(r))
     right = sum(row["right"] for row in r["matrix"].values())
     return (f"self-test: {right} of {len(r['cases'])} sets right; 95 % interval covers {r['coverage']['covered']} of "

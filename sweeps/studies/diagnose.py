@@ -205,7 +205,7 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
 
 
 def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0, candidates=None, cache=None,
-             experiments=None, replicates: int = 4, design_points: int = 16, pairs: bool = True,
+             experiments=None, replicates: int = 4, design_points: int = 20, pairs: bool = True,
              margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0,
              margin_baseline: float = MARGIN_BASELINE, executor=None) -> dict:
     """Name the effect (or two) that explains the residuals of ``model`` against ``mset`` (module doc).

@@ -2,10 +2,13 @@
 
 Procedure (a parametric bootstrap of the whole pipeline):
 
-1. The diagnosis' own design of the layout is run (or read from the cache) once; its emulator gives each
-   candidate's sensitivity. A hidden value is set where the candidate moves its most sensitive feature by
-   ``s`` standard deviations of ONE data set (σ² = measurement + realisation scatter), for each s of
-   ``strengths`` (default 3 and 6), on the side of the baseline that reaches it sooner (:func:`hidden_value`).
+1. The diagnosis' own design of the layout (or a larger reference design, ``reference_design_points``) is
+   run (or read from the cache) once; its emulator gives each candidate's sensitivity. A hidden value is
+   set where the candidate moves its most sensitive feature by ``s`` standard deviations of ONE data set
+   (σ² = measurement + realisation scatter), for each s of ``strengths`` (default 3 and 6), on the side of
+   the baseline that reaches it sooner (:func:`hidden_value`).
+   The emulator's estimate is not what a set carries: each case also reports its data's largest feature
+   deviation from the baseline's prediction (``data_z``).
 2. Each case is a new simulation with that value, from its own fill seed (:func:`case_seed`, from
    ``data_seed`` on, never one of the diagnosis' seeds), plus Gaussian measurement noise at ``rel_sigma``
    of each observable. The controls are simulations of the baseline from further unused seeds.
@@ -144,18 +147,24 @@ COLUMNS = ("right", "wrong", "ambiguous_with_truth", "ambiguous_without", "none"
 def self_test(layout: dict, model: dict | None, size: str = "small", candidates=None,
               strengths=(3.0, 6.0), controls: int = 2, rel_sigma: dict | None = None, seed: int = 0,
               data_seed: int = 10_000, cache=None, experiments=None, replicates: int = 4,
-              design_points: int = 16, **options) -> dict:
-    """Run the self-test (module docstring). Returns the cases, the confusion matrix and the coverage."""
+              design_points: int = 20, reference_design_points: int | None = None, **options) -> dict:
+    """Run the self-test (module docstring). Returns the cases, the confusion matrix and the coverage.
+
+    ``reference_design_points``: set the hidden values with the emulator of a design of that many nodes
+    (default: the diagnosis' own). A larger reference estimates the responses better, and diagnoses of
+    different sizes tested against one reference meet the same data sets.
+    """
 
     t0 = time.perf_counter()
     rel_sigma = dict(rel_sigma or REL_SIGMA)
     model = dict(model or {})
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
-    used = dsg.diagnosis_seeds(seed, replicates, design_points)
+    ref_points = int(reference_design_points or design_points)
+    used = dsg.diagnosis_seeds(seed, replicates, max(design_points, ref_points))
     if used & set(range(data_seed, data_seed + 1000 + controls)):
         raise ValueError(f"data seeds {data_seed} .. {data_seed + 999 + controls} overlap the diagnosis' seeds")
     ms = as_set(layout)
-    st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points)
+    st = prepare(ms, model, size, seed, candidates, cache, experiments, replicates, ref_points)
     cases = plan(st, ms, rel_sigma, strengths, controls, data_seed)
     for case in cases:
         vals = {case["param"]: case["value"]} if case["param"] else {}
@@ -163,6 +172,11 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
                           name=f"selftest_{case['truth'] or 'control'}_{case['strength']:g}")
         r = diagnose(d, model, size=size, seed=seed, candidates=candidates, cache=cache, experiments=experiments,
                      replicates=replicates, design_points=design_points, **options)
+        # what the data set holds: its largest feature deviation from the baseline's prediction (the emulator
+        # set the strength; the realisation and the response decide what the set carries)
+        zs = {f: v["z_baseline"] for f, v in r["features"].items() if math.isfinite(v["z_baseline"])}
+        top = max(zs, key=lambda f: abs(zs[f])) if zs else None
+        case["data_feature"], case["data_z"] = top, (float(zs[top]) if top else math.nan)
         case["outcome"] = outcome(r, case["truth"])
         case["status"], case["named"], case["tied"] = r["cause"]["status"], r["cause"]["name"], r["cause"]["tied"]
         case["covered"] = coverage(r, vals) if case["outcome"] == "right" and vals else None
@@ -173,7 +187,8 @@ def self_test(layout: dict, model: dict | None, size: str = "small", candidates=
         rows.setdefault(key, dict.fromkeys(COLUMNS, 0))[case["outcome"]] += 1
     cov = [c["covered"] for c in cases if c["covered"] is not None]
     return {"layout": layout["set"]["name"], "size": size, "model": model, "seed": seed, "data_seed": data_seed,
-            "replicates": replicates, "design_points": design_points, "options": options,
+            "replicates": replicates, "design_points": design_points, "reference_design_points": ref_points,
+            "options": options,
             "baseline_value": {p: current_value(p, model) for p in st.params}, "cases": cases, "matrix": rows,
             "coverage": {"covered": int(sum(cov)), "of": len(cov)}, "elapsed_s": time.perf_counter() - t0}
 
@@ -186,10 +201,13 @@ def markdown(res: dict) -> str:
         lines.append(f"| {key} | " + " | ".join(str(row[c]) for c in COLUMNS) + " |")
     cv = res["coverage"]
     lines += ["", f"95 % interval covers the hidden value: {cv['covered']} of {cv['of']} right answers.", "",
-              "| case | hidden value | feature (σ reached) | answer |", "|---|---|---|---|"]
+              "| case | hidden value | feature (σ, emulator) | data: largest z against the baseline | answer |",
+              "|---|---|---|---|---|"]
     for c in res["cases"]:
         what = c["named"] or (f"ambiguous: {' / '.join(c['tied'])}" if c["status"] == "ambiguous" else c["status"])
         hv = f"{c['param']} = {c['value']:.4g}" if c["param"] else "—"
         fs = f"{c['feature']} ({c['reached']:.1f})" if c["feature"] else "—"
-        lines.append(f"| {c['truth'] or 'control'} @ {c['strength']:g}σ (seed {c['seed']}) | {hv} | {fs} | {what} |")
+        dz = f"{c['data_feature']} ({c['data_z']:+.1f})" if c.get("data_feature") else "—"
+        lines.append(f"| {c['truth'] or 'control'} @ {c['strength']:g}σ (seed {c['seed']}) | {hv} | {fs} | {dz} "
+                     f"| {what} |")
     return "\n".join(lines) + "\n"

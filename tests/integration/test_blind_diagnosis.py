@@ -6,22 +6,25 @@ for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`):
 4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on top of the
 data's own realisation scatter.
 
-The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1005 (design nodes); each data set is one
+The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1019 (design nodes); each data set is one
 simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
 controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs
 are shared by all cases through a session-wide cache on disk (``.pytest_cache``, namespaced by a hash of the
 engine's and the experiments' sources, so a changed simulator never reuses old runs; ``TDEM_BLIND_CACHE``
 points it elsewhere).
 
-The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 6 design nodes.
+The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 20 design nodes (the
+smallest design whose surfaces keep their square terms with room to spare: 11 coefficients, 24 runs).
 
-* default run (small): hidden glass-wall friction (0.268 -> 0.10, seen through the discharge's wall/bulk
-  velocity ratios) and rolling resistance (0.001 -> 0.006), and a control: 13 discharges in all.
-* ``slow`` (full): the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ
-  and 6 σ on its most sensitive feature, two controls (seeds 10000 onwards), and a two-effect set (glass
-  friction and rolling resistance together). At 6 σ every effect must be named (its 95 % interval covering
-  the truth) or, for at most one, reported ambiguous with the truth among the tied; the 3 σ sets only enter
-  the error rates. 23 discharges.
+* default run: four hidden effects at moderate strength, each moving its most sensitive feature by about
+  4–6 σ of one data set (the data's own z against the baseline's prediction, measured by the self-test):
+  glass-wall friction 0.268 -> 0.10 (seen through the discharge's wall/bulk velocity ratios), rolling
+  resistance 0.001 -> 0.006, the outlet 2.25 mm narrower, cohesion 4·10⁴ J/m³; two controls; and a
+  two-effect set (glass friction and rolling resistance together), which must not be forced into one
+  cause. 31 discharges in all.
+* ``slow``: the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ and
+  6 σ of the design's emulator on its most sensitive feature, and two controls (seeds 10000 onwards); the
+  confusion matrix of docs/diagnose.md.
 """
 
 import hashlib
@@ -36,7 +39,7 @@ from sweeps.studies.sampling import diagnosis_seeds
 from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
-OPTS = {"candidates": None, "replicates": 4, "design_points": 6}
+OPTS = {"candidates": None, "replicates": 4, "design_points": 20}
 
 
 def _source_hash() -> str:
@@ -78,76 +81,88 @@ def summary(r):
             {k: round(v["z_baseline"], 2) for k, v in r["features"].items()})
 
 
-# ------------------------------------------------------------------------------------------ default: small
-SMALL_CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
-               "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
-               "control": ({}, 11000, None)}
+# ------------------------------------------------------------------------------------------ default
+CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
+         "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
+         "outlet": ({"apparatus.outlet_delta_mm": -2.25}, 2008, "outlet_width"),
+         "cohesion": ({"all.cohesion": 4e4}, 2009, "cohesion"),
+         "control_a": ({}, 11000, None),
+         "control_b": ({}, 11001, None),
+         "pair": ({"particle_glass.friction": 0.10, "all.rolling_friction": 0.006}, 2007, None)}
+EFFECTS = ("glass", "rolling", "outlet", "cohesion")
 
 
 @pytest.fixture(scope="module")
-def small_results(blind_cache):
-    return {k: (h, t, run(case(h, s, blind_cache), blind_cache)) for k, (h, s, t) in SMALL_CASES.items()}
+def results(blind_cache):
+    return {k: (h, t, run(case(h, s, blind_cache), blind_cache)) for k, (h, s, t) in CASES.items()}
 
 
-def test_control_needs_no_cause(small_results):
-    r = small_results["control"][2]
+@pytest.mark.parametrize("key", ["control_a", "control_b"])
+def test_control_needs_no_cause(results, key):
+    r = results[key][2]
     assert r["cause"]["status"] == "no cause needed", summary(r)
 
 
+def outcome(key, results) -> str:
+    hidden, truth, r = results[key]
+    c = r["cause"]
+    if c["status"] == "cause found" and c["name"] == truth:
+        return "right" if coverage(r, hidden) else "right, interval misses"
+    if c["status"] == "ambiguous" and truth in c["tied"]:
+        return "ambiguous with the truth"
+    return f"{c['status']}: {c['name']}"
+
+
 @pytest.mark.parametrize("key", [
-    pytest.param("glass", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured (seed 2001, serial runs with one chunk): 'none explains the residuals'. The wall/bulk "
-        "ratios are 4.5 σ above the baseline, but the glass fit ends on its lower bound 0.05 with them still "
-        "3.5 and 2.2 σ off; best glass+cohesion scores -30.8 against the baseline's -8.6 with χ² 14.5 over "
-        "its 95 % bound 12.6. A plane over 10 runs in 5 parameters does not follow the wall ratio's response "
-        "at low glass friction"))),
-    "rolling"])
-def test_hidden_effect_named_with_its_interval(small_results, key):
-    hidden, truth, r = small_results[key]
-    assert r["cause"]["status"] == "cause found" and r["cause"]["name"] == truth, summary(r)
-    assert coverage(r, hidden) is True, r["candidates"][0]["params"]
+    "glass", "rolling", "outlet",
+    pytest.param("cohesion", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured (seed 2009): 'no cause needed'. Cohesion at the range's upper bound moves this layout's "
+        "packing by 2.3 σ of one set in this realisation (4.0 σ in the self-test's seed 10036, where it is "
+        "named); the cohesion fit, 2.66e4 J/m³, scores 4.3 below the baseline, short of the margin 6")))])
+def test_hidden_effect_named_with_its_interval(results, key):
+    """Named with a 95 % interval that covers it, or reported ambiguous with the true cause among the tied
+    (which :func:`test_at_most_one_effect_ambiguous` allows once)."""
+    assert outcome(key, results) in ("right", "ambiguous with the truth"), summary(results[key][2])
 
 
-def test_design_is_shared(small_results):
-    runs = [r["runs"] for _, _, r in small_results.values()]
+def test_at_most_one_effect_ambiguous(results):
+    out = {k: outcome(k, results) for k in EFFECTS}
+    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+
+
+def test_two_effects_not_forced_into_one(results):
+    c = results["pair"][2]["cause"]
+    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(results["pair"][2])
+
+
+def test_design_is_shared(results):
+    runs = [r["runs"] for _, _, r in results.values()]
     assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
 
 
 # ------------------------------------------------------------------------------------------ slow: full
 @pytest.fixture(scope="module")
 def full_results(blind_cache):
-    res = self_test(blindset.layout(), blindset.MODEL, size="small", strengths=(3.0, 6.0), controls=2,
-                    seed=0, data_seed=10_000, cache=blind_cache, **{k: v for k, v in OPTS.items()
-                                                                    if k != "candidates"})
-    pair = {"particle_glass.friction": 0.10, "all.rolling_friction": 0.006}
-    return res, run(case(pair, 2007, blind_cache), blind_cache)
+    return self_test(blindset.layout(), blindset.MODEL, size="small", strengths=(3.0, 6.0), controls=2,
+                     seed=0, data_seed=10_000, cache=blind_cache,
+                     **{k: v for k, v in OPTS.items() if k != "candidates"})
 
 
 @pytest.mark.slow
 def test_full_controls_need_no_cause(full_results):
-    res, _ = full_results
-    assert res["matrix"]["control"]["right"] == 2, res["matrix"]
+    assert full_results["matrix"]["control"]["right"] == 2, full_results["matrix"]
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured at 4 replicates + 6 nodes: only rolling resistance named at 6 σ; "
-                   "glass 0.6 and cohesion 3.06e4 'no cause needed', size spread 0.3 and outlet -3 mm 'none "
-                   "explains' (their 6 σ lies at a range bound, where a plane over 10 nodes misses the "
-                   "response)")
+@pytest.mark.xfail(strict=True, reason=(
+    "measured at 4 replicates + 20 nodes (docs/diagnose.md): at 6 σ cohesion and the outlet are named; glass "
+    "friction (the emulator puts its 6 σ at 0.6, where the data move 2.6 σ) 'no cause needed'; rolling "
+    "resistance as rolling_resistance+cohesion; size spread 0.3 'none explains' (the lattice fill leaves a "
+    "short bed, packing +47 σ)"))
 def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
-    res, _ = full_results
-    strong = [c for c in res["cases"] if c["truth"] and c["strength"] == 6.0]
+    strong = [c for c in full_results["cases"] if c["truth"] and c["strength"] == 6.0]
     assert len(strong) == 5
     tied = [c for c in strong if c["outcome"] == "ambiguous_with_truth"]
-    assert all(c["outcome"] in ("right", "ambiguous_with_truth") for c in strong), markdown(res)
-    assert len(tied) <= 1, markdown(res)
-    assert all(c["covered"] for c in strong if c["outcome"] == "right"), markdown(res)
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: glass 0.10 + rolling 0.006 (seed 2007) -> rolling_resistance; the "
-                   "pair scored -63.1 against -63.0, within the margin (the wall ratios were 0.6 and 2.5 σ off)")
-def test_full_two_effects_not_forced_into_one(full_results):
-    _, r = full_results
-    c = r["cause"]
-    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(r)
+    assert all(c["outcome"] in ("right", "ambiguous_with_truth") for c in strong), markdown(full_results)
+    assert len(tied) <= 1, markdown(full_results)
+    assert all(c["covered"] for c in strong if c["outcome"] == "right"), markdown(full_results)
