@@ -208,6 +208,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-tdem", action="store_true", help="LIGGGHTS only")
     ap.add_argument("--skip-liggghts", action="store_true", help="tdem only")
     ap.add_argument("--tdem-arg", action="append", default=[], help="extra argument for tdem bench (repeatable)")
+    ap.add_argument("--model", type=Path, default=None,
+                    help="model TOML (its [model] tables) for both codes, e.g. a calibrated set; default: tdem's")
     ap.add_argument("--reuse-settle", action="store_true", help="reuse an earlier settle of the same deck")
     ap.add_argument("--deck-dir", type=Path, default=None)
     ap.add_argument("--processors", default=PROCESSORS, help="LIGGGHTS MPI grid (default: '%(default)s')")
@@ -225,7 +227,8 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
 
-    result: dict = {"case": a.case, "preset": preset, "cores": cores, "cpu_count": os.cpu_count(),
+    result: dict = {"case": a.case, "preset": preset, "model": str(a.model) if a.model else None,
+                    "cores": cores, "cpu_count": os.cpu_count(),
                     "started": time.strftime("%Y-%m-%dT%H:%M:%S"), "tdem": {}, "liggghts": None}
     a.out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -233,22 +236,24 @@ def main(argv=None) -> int:
         for n in cores:
             jp = a.out.parent / f"tdem_{a.case}_t{n}.json"
             print(f"tdem bench --case {a.case} --threads {n} ...", flush=True)
-            res = run_tdem(a.case, n, jp, ["--steps", str(a.steps), *a.tdem_arg], a.timeout)
+            model_arg = ["--model", str(a.model)] if a.model else []
+            res = run_tdem(a.case, n, jp, ["--steps", str(a.steps), *model_arg, *a.tdem_arg], a.timeout)
             result["tdem"][str(n)] = res
 
     if not a.skip_liggghts:
         deck_dir = a.deck_dir or HERE / "liggghts" / preset
         from benchmarks.make_liggghts_deck import tdem_time_step
-        from sweeps.config import RunConfig
+        from sweeps.config import load_config
+        from sweeps.studies.commands import load_model
 
-        dt = tdem_time_step(RunConfig())
-
-        cfg = RunConfig()
+        # the same [model] tables as tdem's run: the deck writes its pair coefficients from cfg.model
+        cfg = load_config(overrides={"model": load_model(str(a.model)) if a.model else {}})
+        dt = tdem_time_step(cfg)
         every = max(1, int(round(cfg.run.recycle_interval_s / dt)))
         # warm-up rounded up to whole recycle chunks, so the timed window is exactly --steps steps
         fill_steps, warmup = int(round(a.fill_s / dt)), every * math.ceil(round(a.flow_s / dt) / every)
         make_deck(preset, deck_dir, steps=warmup + a.steps, fill_steps=fill_steps, seed=a.seed,
-                  processors=a.processors)
+                  processors=a.processors, cfg=cfg)
         print(f"LIGGGHTS deck {deck_dir}; settle {fill_steps} steps, discharge {warmup} + {a.steps} timed steps "
               f"at ranks {cores}", flush=True)
         result["liggghts"] = run_liggghts(deck_dir, cores, a.timeout, a.reuse_settle, warmup_steps=warmup)

@@ -61,8 +61,12 @@ def _phase_times(sim, reps=20) -> dict:
 
 def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | None = None,
                     precision: str = "f32", settle_s: float = 0.3, flow_s: float = 0.15,
-                    execution: str = "auto", thermal: bool = False) -> dict:
+                    execution: str = "auto", thermal: bool = False, model: dict | None = None) -> dict:
     """Fill, open, let the flow develop, then time ``steps`` steps of steady discharge with recycling.
+
+    ``model``: ``[model]`` tables to run with instead of the defaults (the contact parameters of a
+    calibrated set; a model that changes the stiffness changes the time step, so compare speeds only at
+    one model).
 
     ``thermal``: with heat transfer on (``[thermal]`` defaults); the timed steps then include the heat
     passes, and ``kernel_ms`` gains ``heat_pass_ms`` and ``heat_per_step_ms`` (one pass spread over its
@@ -77,7 +81,7 @@ def bench_exchanger(case: str, steps: int, arch: str = "cpu", threads: int | Non
     cfg = load_config(overrides={"run": {"geometry": preset, "seed": BENCH_SEED, "arch": arch, "precision": precision,
                                          "execution": execution, "settle_s": settle_s, "discharge_s": 0.0},
                                  "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.05},
-                                 "thermal": {"enabled": thermal}})
+                                 "thermal": {"enabled": thermal}, "model": dict(model or {})})
     import tempfile
 
     out = tempfile.mkdtemp(prefix=f"tdem-bench-{case}-")

@@ -52,6 +52,10 @@ def _config(config, geometry=None, arch=None, seed=None, duration=None, settle=N
     return load_config(config, overrides={"run": run})
 
 
+ModelOpt = Annotated[str | None, typer.Option("--model", help="Model TOML file, its 'model' table (default: the "
+                                              "paper's parameters).")]
+
+
 def _fail(msg: str) -> None:
     typer.secho(f"error: {msg}", fg=typer.colors.RED, err=True)
     raise typer.Exit(2)
@@ -292,7 +296,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
           precision: Annotated[str, typer.Option("--precision", help="f32 or f64")] = "f32",
           json_out: Annotated[Path | None, typer.Option("--json", help="Write the results as JSON here.")] = None,
           execution: Annotated[str, typer.Option("--execution", help="auto, serial, threads or parallel")] = "auto",
-          arch: ArchOpt = None,
+          arch: ArchOpt = None, model: ModelOpt = None,
           thermal: Annotated[bool, typer.Option("--thermal", help="Heat transfer on (the defaults of the thermal "
                                                 "config block); the exchanger cases then time the heat "
                                                 "passes too.")] = False):
@@ -301,7 +305,12 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
     from rich.table import Table
 
     from sweeps import bench as B
+    from sweeps.studies.commands import load_model
 
+    try:
+        model_tables = load_model(model) if model else None
+    except (ValueError, FileNotFoundError) as e:  # ConfigError names the key
+        _fail(str(e))
     names = ["full", "20k", "scaling"] if case == "all" else [case]
     for n in names:
         if n not in B.CASES and n != "scaling":
@@ -313,7 +322,7 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
                                        arch=arch or "cpu", threads=threads, precision=precision, execution=execution)
         else:
             results.append(B.bench_exchanger(n, steps, arch=arch or "cpu", threads=threads, precision=precision,
-                                             execution=execution, thermal=thermal))
+                                             execution=execution, thermal=thermal, model=model_tables))
     t = Table(title="tdem bench")
     for col in ("case", "particles", "steps", "ms/step", "particle-steps/s", "contacts", "B/particle", "compile s",
                 "threads", "mass flow g/s", "wall s/sim s"):
@@ -335,8 +344,6 @@ def bench(case: Annotated[str, typer.Option("--case", help="full, 20k, scaling, 
 
 
 SizeOpt = Annotated[str, typer.Option("--size", help="full (the real apparatus) or small (reduced, for quick checks)")]
-ModelOpt = Annotated[str | None, typer.Option("--model", help="Model TOML with a [model] table (default: the "
-                                              "paper's parameters).")]
 ObsOpt = Annotated[str | None, typer.Option("--observables", help="Comma-separated observable names (default: all).")]
 
 

@@ -297,7 +297,10 @@ def run_beaker(model: dict, setup: dict, size: str = "full", seed: int = 0,
     r_max = pc.r_max
     spacing = 2.2 * r_max
     z_fill = (level + 3 * d) * 0.62 / ((math.pi / 6) / (spacing / d) ** 3)
-    pts = _lattice_in_cylinder(rb - 1.15 * r_max, 1.1 * r_max, z_fill, spacing, rng, 0.1 * d)
+    # jitter under half the lattice gap: two neighbours never start overlapping (a ±0.1 d jitter at a
+    # 0.1 d gap let them start 10 % of d into each other, and the repulsion launched particles out of the
+    # domain of a full-size beaker)
+    pts = _lattice_in_cylinder(rb - 1.15 * r_max, 1.1 * r_max, z_fill, spacing, rng, 0.45 * (spacing - 2 * r_max))
     height = z_fill + 4 * d
     mats, inter = _materials_and_interactions(mc, pc, _materials(setup))
     walls = [Plane((0, 0, 0), (0, 0, 1), mat, name="floor"),

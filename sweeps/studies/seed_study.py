@@ -45,12 +45,34 @@ AREAS = ("a", "b", "c", "d")
 PAIRS = ("particle_particle", "particle_steel", "particle_glass")
 
 
-def model_with(mu_r: float, mu_s_pp: float | None = None) -> dict:
-    """The paper's parameter set with μr on every pair and, optionally, particle–particle friction."""
+def model_with(mu_r: float, mu_s_pp: float | None = None, mu_r_pp: float | None = None) -> dict:
+    """The paper's parameter set with μr on every pair and, optionally, particle–particle friction and a
+    particle–particle μr of its own."""
     m = {p: {"rolling_friction": float(mu_r)} for p in PAIRS}
     if mu_s_pp is not None:
         m["particle_particle"]["friction"] = float(mu_s_pp)
+    if mu_r_pp is not None:
+        m["particle_particle"]["rolling_friction"] = float(mu_r_pp)
     return m
+
+
+def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print) -> dict:
+    """The repose pot and the beaker with the roll test's μr on the steel and glass pairs and a lower
+    particle–particle μr: the hypothesis that the pair no material test measured rolls more freely."""
+    mset = mset or load_measurements("seed_experiment")
+    o = mset["repose_angle"]
+    setup = {**mset.apparatus(), **dict(o.setup)}
+    rows = []
+    for v in mu_r_pp_values:
+        t0 = time.perf_counter()
+        a = EXPERIMENTS["repose"](model_with(mu_r, mu_r_pp=v), setup, size=size, seed=seed)["repose_angle"]
+        row = {"mu_r_pp": float(v), "repose_deg": math.degrees(a), "repose_wall_s": time.perf_counter() - t0,
+               "beaker": beaker_check(model_with(mu_r, mu_r_pp=v), mset, size=size, seed=seed)}
+        rows.append(row)
+        log(f"mu_r_pp {v:.4f}: repose {row['repose_deg']:.2f} deg ({row['repose_wall_s']:.0f} s), beaker "
+            f"{row['beaker']['bulk_density']:.0f} kg/m3 (z {row['beaker']['z']:+.1f})")
+    return {"size": size, "mu_r_steel_glass": mu_r, "repose_measured_deg": o.value, "repose_sigma_deg": o.uncertainty,
+            "runs": rows}
 
 
 def roll_calibration(mset=None, dem_check: bool = True) -> dict:
@@ -251,6 +273,8 @@ def main(argv=None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv:
         raise SystemExit("usage: python -m sweeps.studies.seed_study materials OUT_DIR [full|small]\n"
+                         "       python -m sweeps.studies.seed_study beaker OUT_DIR [full|small]\n"
+                         "       python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...]\n"
                          "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...\n"
                          "       python -m sweeps.studies.seed_study window OUT_DIR T_FROM RUN_DIR...\n"
                          "       python -m sweeps.studies.seed_study report FIG_DIR [ASSET_DIR]")
@@ -268,6 +292,28 @@ def main(argv=None) -> None:
                          "calibrated": beaker_check(model_with(roll["mu_r"], mu_s if math.isfinite(mu_s) else None),
                                                     size=size)}
         _write(res, out / f"materials_{size}.json")
+    elif step == "beaker":
+        # the beaker check alone: the calibrated set (μr of the roll test) on two fills, the paper's on one
+        size = argv[2] if len(argv) > 2 else "full"
+        mu_r = roll_calibration(dem_check=False)["mu_r"]
+        res = {"mu_r": mu_r, "calibrated": [], "paper": []}
+        for seed in (0, 1):
+            res["calibrated"].append(beaker_check(model_with(mu_r), size=size, seed=seed))
+            _write(res, out / f"beaker_{size}.json")
+            print("calibrated", seed, res["calibrated"][-1])
+        res["paper"].append(beaker_check(model_with(0.001), size=size, seed=0))
+        _write(res, out / f"beaker_{size}.json")
+        print("paper", res["paper"][-1])
+    elif step == "pp_rolling":
+        # python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...]
+        size = argv[2] if len(argv) > 2 else "full"
+        values = [float(x) for x in argv[3].split(",")] if len(argv) > 3 else [0.01, 0.003]
+        mu_r = roll_calibration(dem_check=False)["mu_r"]
+        res = None
+        for v in values:  # written after each value: a long scan keeps what it finished
+            one = pp_rolling_scan([v], mu_r, size=size)
+            res = one if res is None else {**res, "runs": res["runs"] + one["runs"]}
+            _write(res, out / f"pp_rolling_{size}.json")
     elif step == "tracks":
         runs, t_from, lags = argv[2:], None, (0.1, 0.25)
         if "--from" in runs:

@@ -37,3 +37,27 @@ def test_bench_json_schema(tmp_path):
 def test_bench_refuses_unknown_case():
     res = CliRunner().invoke(app, ["bench", "--case", "huge"])
     assert res.exit_code == 2 and "--case must be one of" in res.output
+
+
+def test_bench_model_file_is_checked(tmp_path):
+    bad = tmp_path / "model.toml"
+    bad.write_text("[model.particle_particle]\nrolling_friciton = 0.03\n")
+    res = CliRunner().invoke(app, ["bench", "--case", "mini", "--steps", "10", "--model", str(bad)])
+    assert res.exit_code == 2 and "rolling_friciton" in res.output, res.output
+
+
+def test_bench_runs_the_given_model(monkeypatch, tmp_path):
+    """The model tables reach the bench's run config (the case itself is not run here)."""
+    from sweeps import bench as B
+
+    seen = {}
+
+    def fake(case, steps, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(B, "bench_exchanger", fake)
+    m = tmp_path / "model.toml"
+    m.write_text('[model]\nrolling_model = "epsd"\n[model.particle_steel]\nrolling_friction = 0.0308\n')
+    CliRunner().invoke(app, ["bench", "--case", "mini", "--model", str(m)])
+    assert seen["model"] == {"rolling_model": "epsd", "particle_steel": {"rolling_friction": 0.0308}}
