@@ -56,20 +56,25 @@ def model_with(mu_r: float, mu_s_pp: float | None = None, mu_r_pp: float | None 
     return m
 
 
-def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print) -> dict:
+def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print,
+                    mu_s_pp: float | None = None) -> dict:
     """The repose pot and the beaker with the roll test's μr on the steel and glass pairs and a lower
-    particle–particle μr: the hypothesis that the pair no material test measured rolls more freely."""
+    particle–particle μr (and optionally particle–particle friction ``mu_s_pp``): the hypothesis that the
+    pair no material test measured rolls and slides more freely."""
     mset = mset or load_measurements("seed_experiment")
     o = mset["repose_angle"]
     setup = {**mset.apparatus(), **dict(o.setup)}
     rows = []
     for v in mu_r_pp_values:
         t0 = time.perf_counter()
-        a = EXPERIMENTS["repose"](model_with(mu_r, mu_r_pp=v), setup, size=size, seed=seed)["repose_angle"]
-        row = {"mu_r_pp": float(v), "repose_deg": math.degrees(a), "repose_wall_s": time.perf_counter() - t0,
-               "beaker": beaker_check(model_with(mu_r, mu_r_pp=v), mset, size=size, seed=seed)}
+        m = model_with(mu_r, mu_s_pp, mu_r_pp=v)
+        a = EXPERIMENTS["repose"](m, setup, size=size, seed=seed)["repose_angle"]
+        row = {"mu_r_pp": float(v), "mu_s_pp": m["particle_particle"].get("friction", 0.268),
+               "repose_deg": math.degrees(a), "repose_wall_s": time.perf_counter() - t0,
+               "beaker": beaker_check(m, mset, size=size, seed=seed)}
         rows.append(row)
-        log(f"mu_r_pp {v:.4f}: repose {row['repose_deg']:.2f} deg ({row['repose_wall_s']:.0f} s), beaker "
+        log(f"mu_r_pp {v:.4f}, mu_s_pp {row['mu_s_pp']:.3f}: repose {row['repose_deg']:.2f} deg "
+            f"({row['repose_wall_s']:.0f} s), beaker "
             f"{row['beaker']['bulk_density']:.0f} kg/m3 (z {row['beaker']['z']:+.1f})")
     return {"size": size, "mu_r_steel_glass": mu_r, "repose_measured_deg": o.value, "repose_sigma_deg": o.uncertainty,
             "runs": rows}
@@ -264,6 +269,45 @@ def window_summary(run_dir, t_from: float) -> dict:
     return summary
 
 
+def continued(t0: float, base_run, cand_runs, table_rows: list[dict], lag_s: float = 0.1) -> dict:
+    """Candidates continued from one calibrated state, scored on the real data's residuals.
+
+    Each run (baseline and candidates, folders of ``tdem run`` with ``start_from`` the same checkpoint and
+    tracks recorded) gives, over t >= t0: the mass flow's paired difference to the baseline
+    (:func:`sweeps.studies.continuations.paired`) and the camera operator's stitched track mean per gap
+    (:func:`run_tracks`). A candidate's shift of an area velocity is its track mean minus the baseline's,
+    of the mass flow its paired difference. :func:`sweeps.studies.continuations.score` applies each shift,
+    and each sum of two, to the calibrated prediction of the table (tracks; ``table_rows`` as in
+    ``table.json``) against the measurements.
+    """
+    from sweeps.studies.continuations import changed_keys, paired, score
+
+    base_run, cand_runs = Path(base_run), [Path(c) for c in cand_runs]
+    base_cfg = load_config(base_run / "config.toml")
+    params = {c.name: changed_keys(base_cfg, load_config(c / "config.toml")) for c in cand_runs}
+    cmp = paired(t0, base_run / "timeseries.csv", [c / "timeseries.csv" for c in cand_runs])
+    tracks = {r.name: run_tracks(r, lag_s=lag_s, t_from=t0) for r in [base_run, *cand_runs]}
+    track_mean = {k: {a: g["stitched"]["v_mean_mm_s"] for a, g in t["gaps"].items()} for k, t in tracks.items()}
+    shifts, cands = {}, {}
+    for c in cand_runs:
+        pd = cmp["candidates"][str(c / "timeseries.csv")]["paired_difference"]
+        sh = {"mass_flow": pd["mass_flow_gps"][0]}
+        sh.update({f"v_{a}_wall": track_mean[c.name][a] - track_mean[base_run.name][a] for a in "abcd"})
+        shifts[c.name] = sh
+        cands[c.name] = {"changes": list(params[c.name]),
+                         "intervals": cmp["candidates"][str(c / "timeseries.csv")]["intervals"],
+                         "box_paired_difference": pd, "track_mean_mm_s": track_mean[c.name], "shift": sh}
+    rows = {r["name"]: r for r in table_rows}
+    cal, meas = {}, {}
+    for name in ("mass_flow", "v_a_wall", "v_b_wall", "v_c_wall", "v_d_wall"):
+        entries = rows[name]["cases"]["tdem calibrated"]
+        e = next((x for x in entries if x["kind"] == "tracks"), entries[0])
+        cal[name], meas[name] = (e["value"], e["sigma_pred"]), tuple(rows[name]["measured"])
+    return {"t_from_s": t0, "baseline": base_run.name, "baseline_box_means": cmp["baseline_means"],
+            "baseline_track_mean_mm_s": track_mean[base_run.name], "candidates": cands,
+            "calibrated": cal, "measured": meas, "scores": score(cal, meas, shifts, params=params)}
+
+
 def _write(obj, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(obj, indent=2))
@@ -274,7 +318,9 @@ def main(argv=None) -> None:
     if not argv:
         raise SystemExit("usage: python -m sweeps.studies.seed_study materials OUT_DIR [full|small]\n"
                          "       python -m sweeps.studies.seed_study beaker OUT_DIR [full|small]\n"
-                         "       python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...]\n"
+                         "       python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...] "
+                         "[MU_S_PP]\n"
+                         "       python -m sweeps.studies.seed_study continued OUT_JSON T0 BASE_RUN CAND_RUN...\n"
                          "       python -m sweeps.studies.seed_study tracks OUT_DIR RUN_DIR...\n"
                          "       python -m sweeps.studies.seed_study window OUT_DIR T_FROM RUN_DIR...\n"
                          "       python -m sweeps.studies.seed_study report FIG_DIR [ASSET_DIR]")
@@ -305,15 +351,27 @@ def main(argv=None) -> None:
         _write(res, out / f"beaker_{size}.json")
         print("paper", res["paper"][-1])
     elif step == "pp_rolling":
-        # python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...]
+        # python -m sweeps.studies.seed_study pp_rolling OUT_DIR [full|small] [MU_R_PP,...] [MU_S_PP]
         size = argv[2] if len(argv) > 2 else "full"
         values = [float(x) for x in argv[3].split(",")] if len(argv) > 3 else [0.01, 0.003]
+        mu_s_pp = float(argv[4]) if len(argv) > 4 else None
         mu_r = roll_calibration(dem_check=False)["mu_r"]
+        tag = "" if mu_s_pp is None else f"_mus{mu_s_pp:g}"
         res = None
         for v in values:  # written after each value: a long scan keeps what it finished
-            one = pp_rolling_scan([v], mu_r, size=size)
+            one = pp_rolling_scan([v], mu_r, size=size, mu_s_pp=mu_s_pp)
             res = one if res is None else {**res, "runs": res["runs"] + one["runs"]}
-            _write(res, out / f"pp_rolling_{size}.json")
+            _write(res, out / f"pp_rolling_{size}{tag}.json")
+    elif step == "continued":
+        # python -m sweeps.studies.seed_study continued OUT_JSON T0 BASE_RUN CAND_RUN...
+        # (the table of the report, table.json, in OUT_JSON's folder or the one above)
+        t0, runs = float(argv[2]), argv[3:]
+        table = next(p for p in (out.parent / "table.json", out.parent.parent / "table.json") if p.exists())
+        res = continued(t0, runs[0], runs[1:], json.loads(table.read_text()))
+        _write(res, out)
+        for r in res["scores"]:
+            zs = "  ".join(f"{k} {v:+.1f}" for k, v in r["z"].items())
+            print(f"{r['candidate']:>24}  chi2 {r['chi2']:7.1f}  {zs}")
     elif step == "tracks":
         runs, t_from, lags = argv[2:], None, (0.1, 0.25)
         if "--from" in runs:
