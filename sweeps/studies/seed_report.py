@@ -216,6 +216,31 @@ CASES = {"tdem paper params": ["paper_s1"], "tdem calibrated": ["cal_s11", "cal_
          "tdem pairs 120 mm": ["spacing120"]}
 
 
+#: the continued candidates scored on the residuals (``python -m sweeps.studies.seed_study continued``)
+CONTINUED = "continued/s13_t2.65.json"
+
+
+def after_diagnosis(cont: dict) -> tuple[str, dict]:
+    """The case "after the diagnosis": the calibrated prediction shifted by the best-scoring candidate that
+    was run (a sum of two runs' shifts is a hypothesis, left out; a combination enters as a run of its own),
+    whatever it is (the calibrated prediction itself when no candidate lowers χ²). Returns (its name, values
+    in :func:`case_values`' form; σ_pred = the calibrated one, with the mass flow's paired standard error
+    added)."""
+    best = next(r for r in cont["scores"] if len(r["members"]) <= 1)
+    vals = {}
+    for name, (v, sp) in cont["calibrated"].items():
+        shift, var = 0.0, sp**2
+        for c in best["members"]:
+            cand = cont["candidates"][c]
+            shift += cand["shift"][name]
+            if name == "mass_flow":
+                var += cand["box_paired_difference"]["mass_flow_gps"][1] ** 2
+        kind = "tracks" if name.startswith("v_") else "steady mean"
+        what = "no candidate lowers χ²" if not best["members"] else f"calibrated + {best['candidate']}"
+        vals[name] = (v + shift, math.sqrt(var), math.nan, 1, f"{kind}, {what}")
+    return best["candidate"], vals
+
+
 def _geometry_source(name: str, asset_dir: Path) -> str:
     """A preset name as it is; a layout candidate's TOML from the asset folder, where the study keeps it."""
     p = asset_dir / f"{name}.toml"
@@ -232,6 +257,9 @@ def build(asset_dir, fig_dir, cases: dict | None = None) -> dict:
         have = [r for r in runs if (asset_dir / f"summary_{r}.json").exists()]
         if have:
             vals[c] = case_values(*load_case(asset_dir, have))
+    cont_path = asset_dir / CONTINUED
+    if cont_path.exists():
+        _, vals["tdem after diagnosis"] = after_diagnosis(json.loads(cont_path.read_text()))
     rows = table_rows(mset, vals)
     names = list(vals)
     md = markdown(rows, names)

@@ -53,3 +53,20 @@ def test_changed_keys_name_the_model_parameters(tmp_path):
     a.write_text("[model.particle_steel]\nrolling_friction = 0.03\n")
     b.write_text("[model.particle_steel]\nrolling_friction = 0.03\nfriction = 0.45\n[model]\nrolling_model = 'epsd'\n")
     assert changed_keys(load_config(a), load_config(b)) == ("particle_steel.friction",)
+
+
+def test_after_diagnosis_takes_the_best_run_not_a_sum():
+    from sweeps.studies.seed_report import after_diagnosis
+
+    cal, meas = {"mass_flow": (100.0, 3.0), "v_c_wall": (3.0, 0.4)}, {"mass_flow": (110.0, 1.0), "v_c_wall": (1.5, 0.1)}
+    cands = {"a": {"shift": {"mass_flow": 6.0, "v_c_wall": -0.5},
+                   "box_paired_difference": {"mass_flow_gps": (6.0, 4.0)}},
+             "b": {"shift": {"mass_flow": 4.0, "v_c_wall": -1.0},
+                   "box_paired_difference": {"mass_flow_gps": (4.0, 2.0)}}}
+    cont = {"calibrated": cal, "measured": meas, "candidates": cands,
+            "scores": score(cal, meas, {k: v["shift"] for k, v in cands.items()})}
+    assert cont["scores"][0]["candidate"] == "a+b"  # the sum fits best, but it was not run
+    name, vals = after_diagnosis(cont)
+    assert name == "b"
+    assert vals["mass_flow"][0] == pytest.approx(104.0) and vals["mass_flow"][1] == pytest.approx(math.hypot(3, 2))
+    assert vals["v_c_wall"][0] == pytest.approx(2.0) and vals["v_c_wall"][1] == pytest.approx(0.4)
