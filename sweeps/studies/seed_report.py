@@ -213,7 +213,7 @@ def measurement_set():
 
 #: the cases of the table: name -> run names under the asset folder (summary_<run>.json)
 CASES = {"tdem paper params": ["paper_s1"], "tdem calibrated": ["cal_s11", "cal_s12", "cal_s13"],
-         "tdem pairs 120 mm": ["spacing120"]}
+         "tdem pairs 120 mm": ["spacing120"], "tdem calibrated, all material tests": ["calmat_s11"]}
 
 
 #: the continued candidates scored on the residuals (``python -m sweeps.studies.seed_study continued``)

@@ -269,7 +269,8 @@ def window_summary(run_dir, t_from: float) -> dict:
     return summary
 
 
-def continued(t0: float, base_run, cand_runs, table_rows: list[dict], lag_s: float = 0.1) -> dict:
+def continued(t0: float, base_run, cand_runs, table_rows: list[dict], lag_s: float = 0.1,
+              case: str = "tdem calibrated") -> dict:
     """Candidates continued from one calibrated state, scored on the real data's residuals.
 
     Each run (baseline and candidates, folders of ``tdem run`` with ``start_from`` the same checkpoint and
@@ -277,8 +278,8 @@ def continued(t0: float, base_run, cand_runs, table_rows: list[dict], lag_s: flo
     (:func:`sweeps.studies.continuations.paired`) and the camera operator's stitched track mean per gap
     (:func:`run_tracks`). A candidate's shift of an area velocity is its track mean minus the baseline's,
     of the mass flow its paired difference. :func:`sweeps.studies.continuations.score` applies each shift,
-    and each sum of two, to the calibrated prediction of the table (tracks; ``table_rows`` as in
-    ``table.json``) against the measurements.
+    and each sum of two, to the prediction of the table's ``case`` (the set the runs continue; tracks;
+    ``table_rows`` as in ``table.json``) against the measurements.
     """
     from sweeps.studies.continuations import changed_keys, paired, score
 
@@ -300,10 +301,10 @@ def continued(t0: float, base_run, cand_runs, table_rows: list[dict], lag_s: flo
     rows = {r["name"]: r for r in table_rows}
     cal, meas = {}, {}
     for name in ("mass_flow", "v_a_wall", "v_b_wall", "v_c_wall", "v_d_wall"):
-        entries = rows[name]["cases"]["tdem calibrated"]
+        entries = rows[name]["cases"][case]
         e = next((x for x in entries if x["kind"] == "tracks"), entries[0])
         cal[name], meas[name] = (e["value"], e["sigma_pred"]), tuple(rows[name]["measured"])
-    return {"t_from_s": t0, "baseline": base_run.name, "baseline_box_means": cmp["baseline_means"],
+    return {"t_from_s": t0, "baseline": base_run.name, "case": case, "baseline_box_means": cmp["baseline_means"],
             "baseline_track_mean_mm_s": track_mean[base_run.name], "candidates": cands,
             "calibrated": cal, "measured": meas, "scores": score(cal, meas, shifts, params=params)}
 
@@ -363,11 +364,15 @@ def main(argv=None) -> None:
             res = one if res is None else {**res, "runs": res["runs"] + one["runs"]}
             _write(res, out / f"pp_rolling_{size}{tag}.json")
     elif step == "continued":
-        # python -m sweeps.studies.seed_study continued OUT_JSON T0 BASE_RUN CAND_RUN...
-        # (the table of the report, table.json, in OUT_JSON's folder or the one above)
-        t0, runs = float(argv[2]), argv[3:]
+        # python -m sweeps.studies.seed_study continued OUT_JSON T0 BASE_RUN CAND_RUN... [--case NAME]
+        # (the table of the report, table.json, in OUT_JSON's folder or the one above; NAME: its case that
+        # the runs continue, default "tdem calibrated")
+        t0, runs, case = float(argv[2]), argv[3:], "tdem calibrated"
+        if "--case" in runs:
+            i = runs.index("--case")
+            case, runs = runs[i + 1], runs[:i] + runs[i + 2:]
         table = next(p for p in (out.parent / "table.json", out.parent.parent / "table.json") if p.exists())
-        res = continued(t0, runs[0], runs[1:], json.loads(table.read_text()))
+        res = continued(t0, runs[0], runs[1:], json.loads(table.read_text()), case=case)
         _write(res, out)
         for r in res["scores"]:
             zs = "  ".join(f"{k} {v:+.1f}" for k, v in r["z"].items())
