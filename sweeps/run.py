@@ -293,8 +293,8 @@ class ExchangerRun:
         return np.stack([x[ok], y[ok], z[ok]], 1)
 
     def fill(self, resumed: bool = False):
-        """Fill with the outlet closed (lattice + settle, or pour as the paper does) until
-        t = settle_s (a resumed run continues where its checkpoint stopped)."""
+        """Fill with the outlet closed (lattice + settle, in lifts for a wide size distribution, or pour as the
+        paper does) until t = settle_s (a resumed run continues where its checkpoint stopped)."""
         t_end = self.cfg.run.settle_s
         if self.cfg.run.fill == "lattice":
             if not resumed:
@@ -303,6 +303,8 @@ class ExchangerRun:
                 self.advance(max(0.0, t_end - self.sim.time), "fill")
             else:
                 self._settle_until_still(t_end)
+            if self.status == "running":
+                self._fill_in_lifts()
         else:
             while self.sim.time < t_end - 1e-12 and self.status == "running":
                 self._insert_top(10**9, velocity=-0.5)
@@ -311,6 +313,35 @@ class ExchangerRun:
             return
         self.strike_off()
         self._top_up()
+
+    def _bed_surface(self) -> tuple[float, float]:
+        """Heights [m] of the bed's surface (the 99th percentile of the particle centres) and of its highest
+        particle centre."""
+        s = self.sim.state()
+        z = s["position"][s["active"], 2]
+        return (float(np.percentile(z, 99)), float(z.max())) if len(z) else (0.0, 0.0)
+
+    def _fill_in_lifts(self, max_lifts: int = 4) -> None:
+        """Stack more lattices on a settled lattice that ends far below the rim, as a bin is filled in lifts.
+
+        A lattice spaced for the largest particle holds E[r³]/r_max³ of the solids of a monosized one (0.46 at
+        a uniform spread of 0.3), and the settled bed then fills half the rig, more than the top-up's random
+        insertion can close. Below 0.9 the lattice is refilled above the settled bed, each lift settling for
+        twice the fall time of its top layer, until the surface is within 4 r_max of the rim; a monosized fill
+        is left as it is (its top-up closes the last layers)."""
+        if self.cfg.particles.mean_cubed_radius / self.r_max**3 >= 0.9:
+            return
+        rm, z_top = self.r_max, self.g.height + self.headroom - 2 * self.r_max
+        for _ in range(max_lifts):
+            z_surf, z_high = self._bed_surface()
+            if z_surf >= self.g.height - 4 * rm or self.status != "running":
+                break
+            pts = self.lattice_points(z_top)
+            pts = pts[pts[:, 2] > z_high + 2.1 * rm][: max(0, self.capacity - self.sim.particles.count())]
+            if not len(pts):
+                break
+            self._add(pts)
+            self.advance(2.0 * math.sqrt(2.0 * (z_top - z_surf) / 9.81), "fill")
 
     def _settle_until_still(self, t_end: float) -> None:
         """Settle the lattice until the mean kinetic energy per particle is below ``run.settle_ke_j`` (checked

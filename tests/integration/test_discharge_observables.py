@@ -62,3 +62,17 @@ def test_settling_criterion_and_depth_bands(tmp_path):
     # the band over the whole depth lies between the near and the far band (a count-weighted mean of them)
     assert min(out["near"], out["far"]) - 1e-9 <= out["all"] <= max(out["near"], out["far"]) + 1e-9
     assert out["n"] == s["fill"]["particles"]
+
+
+def test_wide_size_spread_fills_to_the_rim():
+    """A lattice spaced for the largest particle holds E[r³]/r_max³ = 0.46 of the solids at a uniform spread of
+    0.3; filled in lifts, the mini rig's bed (140 mm tall) still reaches the rim: the same fill mass as a
+    monosized bed within 10 % (the two differ only by packing, a few per cent) and a packing over the free
+    volume above 0.5."""
+    base = {"settle_s": 0.3, "discharge_s": 0.02, "recycle": False,
+            "observables": [{"name": q, "quantity": q} for q in ("fill_mass", "fill_packing_fraction")]}
+    mono = run_discharge(MODEL, {**base, "particles": {"diameter_mm": 4.0}}, size="small", seed=4)
+    wide = run_discharge(MODEL, {**base, "particles": {"diameter_mm": 4.0, "size_spread": 0.3}}, size="small",
+                         seed=4)
+    assert wide["fill_mass"] == pytest.approx(mono["fill_mass"], rel=0.10), (wide, mono)
+    assert wide["fill_packing_fraction"] > 0.5, wide

@@ -281,3 +281,15 @@ def test_clog_values_tell_a_clog_from_an_emptied_bin():
         assert v["clogged"] == 0.0 and v["clog_time"] == math.inf and v["discharged_mass"] == math.inf
     f = fill_values({"fill": {"particles": 900, "mass_kg": 0.11, "packing_fraction_free_volume": 0.58}})
     assert f == {"fill_particle_count": 900.0, "fill_mass": 0.11, "fill_packing_fraction": 0.58}
+
+
+@pytest.mark.parametrize("kw", [{"size_spread": 0.3},
+                                {"size_distribution": "discrete", "psd_diameters_mm": (3.0, 5.0),
+                                 "psd_number_fractions": (0.2, 0.8)}])
+def test_mean_cubed_radius_against_the_draws(kw):
+    """E[r³] (closed form: r³ (1 + s²) uniform in r; Σ f r³ discrete) against the mean of 2·10⁵ draws, 4 σ."""
+    from sweeps.config import ParticlesConfig
+
+    pc = ParticlesConfig(**kw)
+    r3 = pc.draw_radii(200_000, np.random.default_rng(2)) ** 3
+    assert abs(pc.mean_cubed_radius - r3.mean()) < 4 * r3.std() / math.sqrt(len(r3))
