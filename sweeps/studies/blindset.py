@@ -1,9 +1,14 @@
 """The measurement-set layout the blind tests and the self-test use on the mini rig (one layout, fixed).
 
 Observables (every set, every hidden case, the same): the mini rig's discharge (0.4 s after 0.3 s of
-settling, size "small") — mass flow, packing of the bed at the end, and the downward velocities in the
-glass-wall layer and in the bulk of two boxes spanning the rig's width above and below the tube row —
-and the rolling times of one sphere on the steel angle-iron bar at 2.7° and 4.0°.
+settling, size "small") — mass flow, the packing of the settled fill before the gate opens (solids volume
+over the free volume: the filled rig weighed), and the downward velocities in the glass-wall layer and in
+the bulk of two boxes spanning the rig's width above and below the tube row — and the rolling times of one
+sphere on the steel angle-iron bar at 2.7° and 4.0°.
+
+The fill's packing, not the bed's at the end of the discharge: it is taken with the gate closed, so the
+outlet cannot move it while size spread (denser) and cohesion (looser) do; the bed's packing at the end
+follows the flow's dilation and so carries the flow level a second time.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ MODEL = {"stiffness_scale": 1e-5}
 OBSERVABLES = (
     [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
       "setup": {"discharge_s": DISCHARGE_S}},
-     {"name": "packing", "quantity": "packing_fraction", "unit": "1", "experiment": "discharge",
+     {"name": "fill_packing", "quantity": "fill_packing_fraction", "unit": "1", "experiment": "discharge",
       "setup": {"discharge_s": DISCHARGE_S}}]
     + [{"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
         "setup": {"discharge_s": DISCHARGE_S, "x_mm": x, "z_mm": z, "layer": lay}}
@@ -32,7 +37,7 @@ OBSERVABLES = (
        for k, a in (("27", 2.7), ("40", 4.0))])
 
 #: "measurement" uncertainty of each quantity, relative (the instrument's, on top of the realisation's)
-REL_SIGMA = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.02, "rolling_time": 0.015}
+REL_SIGMA = {"mass_flow": 0.02, "fill_packing_fraction": 0.005, "velocity": 0.02, "rolling_time": 0.015}
 
 
 def layout(name: str = "mini_blind") -> dict:

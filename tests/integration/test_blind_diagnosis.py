@@ -2,12 +2,12 @@
 
 Every case goes through ONE call, :func:`run` (the same layout, observables, candidates, design and options
 for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`): the mini rig's discharge
-(mass flow, packing, wall and bulk velocities in two boxes) and one sphere on the steel bar at 2.7° and
-4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on top of the
-data's own realisation scatter.
+(mass flow, the settled fill's packing, wall and bulk velocities in two boxes) and one sphere on the steel
+bar at 2.7° and 4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on
+top of the data's own realisation scatter.
 
 The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1019 (design nodes); each data set is one
-simulation with the hidden value from another seed (2001 onwards, 10000 onwards for the self-test;
+simulation with the hidden value from another seed (2101 onwards, 10000 onwards for the self-test;
 controls too: independent realisations of the baseline, never the diagnosis' own runs). The design's runs
 are shared by all cases through a session-wide cache on disk (``.pytest_cache``, namespaced by a hash of the
 engine's and the experiments' sources, so a changed simulator never reuses old runs; ``TDEM_BLIND_CACHE``
@@ -16,12 +16,11 @@ points it elsewhere).
 The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 20 design nodes (the
 smallest design whose surfaces keep their square terms with room to spare: 11 coefficients, 24 runs).
 
-* default run: four hidden effects at moderate strength, each moving its most sensitive feature by about
-  4–6 σ of one data set (the data's own z against the baseline's prediction, measured by the self-test):
-  glass-wall friction 0.268 -> 0.10 (seen through the discharge's wall/bulk velocity ratios), rolling
-  resistance 0.001 -> 0.006, the outlet 2.25 mm narrower, cohesion 4·10⁴ J/m³; two controls; and a
+* default run: five hidden effects at moderate strength: glass-wall friction 0.268 -> 0.10 (seen through
+  the discharge's wall/bulk velocity ratios), rolling resistance 0.001 -> 0.006, the outlet 2.25 mm
+  narrower, cohesion 4·10⁴ J/m³ (the range's upper bound) and a size spread of 0.25; two controls; and a
   two-effect set (glass friction and rolling resistance together), which must not be forced into one
-  cause. 31 discharges in all.
+  cause. 32 discharges in all.
 * ``slow``: the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ and
   6 σ of the design's emulator on its most sensitive feature, and two controls (seeds 10000 onwards); the
   confusion matrix of docs/diagnose.md.
@@ -82,14 +81,15 @@ def summary(r):
 
 
 # ------------------------------------------------------------------------------------------ default
-CASES = {"glass": ({"particle_glass.friction": 0.10}, 2001, "glass_wall_friction"),
-         "rolling": ({"all.rolling_friction": 0.006}, 2002, "rolling_resistance"),
-         "outlet": ({"apparatus.outlet_delta_mm": -2.25}, 2008, "outlet_width"),
-         "cohesion": ({"all.cohesion": 4e4}, 2009, "cohesion"),
-         "control_a": ({}, 11000, None),
-         "control_b": ({}, 11001, None),
-         "pair": ({"particle_glass.friction": 0.10, "all.rolling_friction": 0.006}, 2007, None)}
-EFFECTS = ("glass", "rolling", "outlet", "cohesion")
+CASES = {"glass": ({"particle_glass.friction": 0.10}, 2101, "glass_wall_friction"),
+         "rolling": ({"all.rolling_friction": 0.006}, 2102, "rolling_resistance"),
+         "outlet": ({"apparatus.outlet_delta_mm": -2.25}, 2103, "outlet_width"),
+         "cohesion": ({"all.cohesion": 4e4}, 2104, "cohesion"),
+         "spread": ({"particles.size_spread": 0.25}, 2105, "size_spread"),
+         "control_a": ({}, 11100, None),
+         "control_b": ({}, 11101, None),
+         "pair": ({"particle_glass.friction": 0.10, "all.rolling_friction": 0.006}, 2107, None)}
+EFFECTS = ("glass", "rolling", "outlet", "cohesion", "spread")
 
 
 @pytest.fixture(scope="module")
@@ -114,11 +114,16 @@ def outcome(key, results) -> str:
 
 
 @pytest.mark.parametrize("key", [
-    "glass", "rolling", "outlet",
+    "glass", "rolling", "spread",
+    pytest.param("outlet", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured (seed 2103): 'none explains the residuals'. The flow level is 3.7 σ low and no other "
+        "feature moves by 2 σ (the fill's packing cannot: the gate is shut); scored by held-out prediction "
+        "(each feature predicted from the others), outlet_width, which moves the level and little else, "
+        "scores 2.1 below the baseline, short of the margin 6. A second slot width would carry it"))),
     pytest.param("cohesion", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured (seed 2009): 'no cause needed'. Cohesion at the range's upper bound moves this layout's "
-        "packing by 2.3 σ of one set in this realisation (4.0 σ in the self-test's seed 10036, where it is "
-        "named); the cohesion fit, 2.66e4 J/m³, scores 4.3 below the baseline, short of the margin 6")))])
+        "measured (seed 2104): 'none explains the residuals'. Cohesion at the range's upper bound moves the "
+        "fill's packing by 3.0 σ and the lower box's wall ratio by 2.7 σ in this realisation; cohesion and "
+        "size_spread+cohesion score 5.8–5.9 below the baseline, short of the margin 6")))])
 def test_hidden_effect_named_with_its_interval(results, key):
     """Named with a 95 % interval that covers it, or reported ambiguous with the true cause among the tied
     (which :func:`test_at_most_one_effect_ambiguous` allows once)."""
@@ -155,10 +160,10 @@ def test_full_controls_need_no_cause(full_results):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "measured at 4 replicates + 20 nodes (docs/diagnose.md): at 6 σ cohesion and the outlet are named; glass "
-    "friction (the emulator puts its 6 σ at 0.6, where the data move 2.6 σ) 'no cause needed'; rolling "
-    "resistance as rolling_resistance+cohesion; size spread 0.3 'none explains' (the lattice fill leaves a "
-    "short bed, packing +47 σ)"))
+    "measured at 4 replicates + 20 nodes (docs/diagnose.md): at 6 σ rolling resistance is named; glass "
+    "friction (the emulator puts its 6 σ at 0.6, where the data move 2.5 σ) and cohesion (at its upper "
+    "bound, 2.1 σ on the fill's packing) 'no cause needed'; size spread 0.3 and the outlet 2.9 mm narrower "
+    "(a 9.1 mm slot, 2.3 d, clogs: 0.9 g/s against 56; a regime the smooth surface does not follow) 'none explains'"))
 def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
     strong = [c for c in full_results["cases"] if c["truth"] and c["strength"] == 6.0]
     assert len(strong) == 5

@@ -1,0 +1,86 @@
+"""One diagnosis on a 20 mm-deep slice of the seed rig at a 12 mm slot, timed from an empty cache.
+
+The set: the slice (the seed rig's x/z layout and tubes, 20 mm deep, glass front, steel back, a 12 mm slot),
+size ``full`` (0.6 s settling, 1.0 s discharge, E × 1e-4, the defaults), observed as a user of this rig
+would: the mass flow and the downward velocities in the glass-wall layer and in the bulk of the four areas
+a-d. The data are one simulation from fill seed ``--data-seed`` with ``--hidden`` on, plus the blind
+layout's measurement noise (:data:`sweeps.studies.blindset.REL_SIGMA`); the diagnosis is the default
+call (all five candidates and their pairs, 4 replicates + 20 design nodes), with ``--jobs`` workers.
+
+Run::
+
+    python benchmarks/slice_diagnosis.py --jobs 2 --cache runs/slice_cache \
+        --out benchmarks/results/slice_diagnosis.json
+
+The wall time of the data run and of the diagnosis are written apart; the diagnosis' runs are its own
+(a cache that already holds them gives the analysis time only, and the result says how many it ran).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from sweeps.executors import make_executor
+from sweeps.studies import blindset
+from sweeps.studies.diagnose import diagnose
+from sweeps.studies.selftest import synthetic_set
+from sweeps.studies.validate import EvalCache
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def slice_geometry(depth_mm: float = 20.0, outlet_mm: float = 12.0) -> dict:
+    """The slice preset's block (``assets/exchanger/slice.toml``) at another depth, with a glass front."""
+    import tomllib
+
+    g = tomllib.loads((ROOT / "assets" / "exchanger" / "slice.toml").read_text())
+    g.pop("description", None)
+    return {**g, "name": f"slice{depth_mm:g}", "depth_mm": depth_mm, "outlet_width_mm": outlet_mm,
+            "front_material": "glass"}
+
+
+def layout(depth_mm: float = 20.0) -> dict:
+    """The set's layout (placeholder values): mass flow and wall/bulk velocities in areas a-d."""
+    obs = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
+            "setup": {}, "value": 1.0, "uncertainty": 1.0}]
+    obs += [{"name": f"v_{a}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
+             "setup": {"area": a, "layer": lay}, "value": 1.0, "uncertainty": 1.0}
+            for a in "abcd" for lay in ("wall", "bulk")]
+    return {"set": {"name": "slice_blind", "kind": "simulation"},
+            "apparatus": {"geometry": slice_geometry(depth_mm)}, "particles": {"diameter_mm": 4.0},
+            "observable": obs}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cache", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--data-seed", type=int, default=2001)
+    ap.add_argument("--hidden", default='{"particle_glass.friction": 0.10}', help="JSON: parameter -> value")
+    a = ap.parse_args(argv)
+    cache, hidden = EvalCache(Path(a.cache)), json.loads(a.hidden)
+    t0 = time.perf_counter()
+    data = synthetic_set(layout(), {}, hidden, "full", a.data_seed, cache, blindset.REL_SIGMA,
+                         name=f"slice_{a.data_seed}")
+    t_data = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r = diagnose(data, {}, size="full", seed=0, cache=cache, executor=make_executor(a.jobs))
+    t_diag = time.perf_counter() - t0
+    res = {"hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs, "data_wall_s": round(t_data, 1),
+           "diagnosis_wall_s": round(t_diag, 1), "diagnosis_runs": r["runs"], "cause": r["cause"],
+           "candidates": [{k: c[k] for k in ("name", "score", "consistent") if k in c} for c in r["candidates"]],
+           "features": {k: {kk: v[kk] for kk in ("z_baseline",) if kk in v} for k, v in r["features"].items()},
+           "data": data}
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(res, indent=1, default=str))
+    print(json.dumps({k: res[k] for k in ("data_wall_s", "diagnosis_wall_s", "diagnosis_runs", "cause")},
+                     default=str))
+    return res
+
+
+if __name__ == "__main__":
+    main()
