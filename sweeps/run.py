@@ -112,6 +112,7 @@ class RunState:
     last_discharge_t: float = 0.0
     residence: list = field(default_factory=list)
     residence_recycled: list = field(default_factory=list)
+    lift_until: float = 0.0  # when the settling of the fill's current lift ends (a resume inside it finishes it)
 
 
 class ExchangerRun:
@@ -332,6 +333,9 @@ class ExchangerRun:
         if self.cfg.particles.mean_cubed_radius / self.r_max**3 >= 0.9:
             return
         rm, z_top = self.r_max, self.g.height + self.headroom - 2 * self.r_max
+        st = self.bookkeeping
+        if st.lift_until > self.sim.time:  # resumed inside a lift: it lands before the bed is measured
+            self.advance(st.lift_until - self.sim.time, "fill")
         for _ in range(max_lifts):
             z_surf, z_high = self._bed_surface()
             if z_surf >= self.g.height - 4 * rm or self.status != "running":
@@ -341,7 +345,8 @@ class ExchangerRun:
             if not len(pts):
                 break
             self._add(pts)
-            self.advance(2.0 * math.sqrt(2.0 * (z_top - z_surf) / 9.81), "fill")
+            st.lift_until = self.sim.time + 2.0 * math.sqrt(2.0 * (z_top - z_surf) / 9.81)
+            self.advance(st.lift_until - self.sim.time, "fill")
 
     def _settle_until_still(self, t_end: float) -> None:
         """Settle the lattice until the mean kinetic energy per particle is below ``run.settle_ke_j`` (checked
@@ -879,7 +884,7 @@ class ExchangerRun:
         st = self.bookkeeping
         scalars = {"phase": st.phase, "t_open": st.t_open, "pending": st.pending,
                    "discharged_mass": st.discharged_mass, "discharged_count": st.discharged_count,
-                   "last_discharge_t": st.last_discharge_t, "next_uid": st.next_uid,
+                   "last_discharge_t": st.last_discharge_t, "next_uid": st.next_uid, "lift_until": st.lift_until,
                    "sorts": self.sorts, "t_sorted": self.t_sorted,
                    "rng": self.rng.bit_generator.state,
                    "fill_state": getattr(self, "fill_state", None), "timings": self.timings,
@@ -946,6 +951,7 @@ class ExchangerRun:
         self.sorts, self.t_sorted = h.get("sorts", self.sorts), h.get("t_sorted", self.t_sorted)
         st.discharged_mass, st.discharged_count = h["discharged_mass"], h["discharged_count"]
         st.last_discharge_t = h["last_discharge_t"]
+        st.lift_until = h.get("lift_until", 0.0)
         self._interval_mass = h.get("interval_mass", 0.0)
         if h.get("last_sample_t") is not None and "last_position" in x:
             self.last_sample = Sample(h["last_sample_t"], x["last_position"], x["last_generation"],

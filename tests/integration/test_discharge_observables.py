@@ -64,15 +64,41 @@ def test_settling_criterion_and_depth_bands(tmp_path):
     assert out["n"] == s["fill"]["particles"]
 
 
-def test_wide_size_spread_fills_to_the_rim():
+def test_wide_size_spread_fills_to_the_rim_and_resumes_inside_a_lift(tmp_path, monkeypatch):
     """A lattice spaced for the largest particle holds E[r³]/r_max³ = 0.46 of the solids at a uniform spread of
     0.3; filled in lifts, the mini rig's bed (140 mm tall) still reaches the rim: the same fill mass as a
     monosized bed within 10 % (the two differ only by packing, a few per cent) and a packing over the free
-    volume above 0.5."""
-    base = {"settle_s": 0.3, "discharge_s": 0.02, "recycle": False,
-            "observables": [{"name": q, "quantity": q} for q in ("fill_mass", "fill_packing_fraction")]}
-    mono = run_discharge(MODEL, {**base, "particles": {"diameter_mm": 4.0}}, size="small", seed=4)
-    wide = run_discharge(MODEL, {**base, "particles": {"diameter_mm": 4.0, "size_spread": 0.3}}, size="small",
-                         seed=4)
-    assert wide["fill_mass"] == pytest.approx(mono["fill_mass"], rel=0.10), (wide, mono)
-    assert wide["fill_packing_fraction"] > 0.5, wide
+    volume above 0.5. A run interrupted while a lift is falling and resumed fills the same bed, bit for bit."""
+    from sweeps.config import load_config
+    from sweeps.run import ExchangerRun, run_exchanger
+    from taichi_dem import runtime
+
+    mono = run_discharge(MODEL, {"settle_s": 0.3, "discharge_s": 0.02, "recycle": False,
+                                 "particles": {"diameter_mm": 4.0},
+                                 "observables": [{"name": "m", "quantity": "fill_mass"}]}, size="small", seed=4)
+
+    def cfg():
+        return load_config(overrides={
+            "run": {"geometry": "mini", "seed": 5, "settle_s": 0.3, "discharge_s": 0.02, "execution": "serial",
+                    "chunks": 1},
+            "particles": {"size_spread": 0.3}, "model": MODEL, "output": {"frame_interval_s": 0.0}})
+
+    straight = run_exchanger(cfg(), tmp_path / "straight")["fill"]
+    assert straight["mass_kg"] == pytest.approx(mono["m"], rel=0.10), (straight, mono)
+    assert straight["packing_fraction_free_volume"] > 0.5, straight
+    assert straight["settled_at_s"] > 0.3 + 0.1  # it took a lift
+    runtime.reset()
+    original, seen = ExchangerRun.sample, {}
+
+    def interrupt_in_a_lift(self):
+        original(self)
+        if self.sim.time > 0.35 and self.bookkeeping.lift_until > self.sim.time + 0.05 and not seen:
+            seen["t"] = self.sim.time
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ExchangerRun, "sample", interrupt_in_a_lift)
+    assert run_exchanger(cfg(), tmp_path / "split")["status"] == "interrupted" and seen
+    monkeypatch.setattr(ExchangerRun, "sample", original)
+    runtime.reset()
+    resumed = ExchangerRun(cfg(), tmp_path / "split").execute(resume=True)["fill"]
+    assert resumed == straight, (seen, resumed, straight)
