@@ -325,7 +325,7 @@ class ExchangerRun:
     def _fill_in_lifts(self, max_lifts: int = 4) -> None:
         """Stack more lattices on a settled lattice that ends far below the rim, as a bin is filled in lifts.
 
-        A lattice spaced for the largest particle holds E[r³]/r_max³ of the solids of a monosized one (0.46 at
+        A lattice spaced for the largest particle holds E[r³]/r_max³ of the solids of a monosized one (0.50 at
         a uniform spread of 0.3), and the settled bed then fills half the rig, more than the top-up's random
         insertion can close. Below 0.9 the lattice is refilled above the settled bed, each lift settling for
         twice the fall time of its top layer, until the surface is within 4 r_max of the rim; a monosized fill

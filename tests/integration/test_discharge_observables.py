@@ -65,7 +65,7 @@ def test_settling_criterion_and_depth_bands(tmp_path):
 
 
 def test_wide_size_spread_fills_to_the_rim_and_resumes_inside_a_lift(tmp_path, monkeypatch):
-    """A lattice spaced for the largest particle holds E[r³]/r_max³ = 0.46 of the solids at a uniform spread of
+    """A lattice spaced for the largest particle holds E[r³]/r_max³ = 0.50 of the solids at a uniform spread of
     0.3; filled in lifts, the mini rig's bed (140 mm tall) still reaches the rim: the same fill mass as a
     monosized bed within 10 % (the two differ only by packing, a few per cent) and a packing over the free
     volume above 0.5. A run interrupted while a lift is falling and resumed fills the same bed, bit for bit."""
