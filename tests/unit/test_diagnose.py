@@ -47,7 +47,7 @@ def fake_discharge(model, setup, size="full", seed=0):
     for r in setup["observables"]:
         if r["quantity"] == "mass_flow":
             out[r["name"]], out[r["name"] + ".err"] = q, 0.02 * q
-        elif r["quantity"] == "packing_fraction":
+        elif r["quantity"] in ("packing_fraction", "fill_packing_fraction"):
             out[r["name"]] = phi
         else:
             box = "up" if r["z_mm"][0] > 100 else "low"
@@ -75,7 +75,8 @@ def layout():
     return lay("fake_blind")
 
 
-REL = {"mass_flow": 0.02, "packing_fraction": 0.005, "velocity": 0.03, "rolling_time": 0.015}
+REL = {"mass_flow": 0.02, "packing_fraction": 0.005, "fill_packing_fraction": 0.005, "velocity": 0.03,
+       "rolling_time": 0.015}
 
 
 def synthetic(hidden: dict, seed: int) -> dict:
@@ -106,7 +107,7 @@ def test_features_are_invertible_and_carry_the_level():
     assert len(fm) == len(ms.names())
     kinds = {f.name: f.kind for f in fm.features}
     assert kinds["level:mass_flow"] == "level" and sum(k == "wall_ratio" for k in kinds.values()) == 2
-    obs = {"mass_flow": 0.06, "packing": 0.58, "v_up_wall": 0.02, "v_up_bulk": 0.025, "v_low_wall": 0.021,
+    obs = {"mass_flow": 0.06, "fill_packing": 0.58, "v_up_wall": 0.02, "v_up_bulk": 0.025, "v_low_wall": 0.021,
            "v_low_bulk": 0.024, "t_roll_27": 3.2, "t_roll_40": 2.6}
     v1 = fm.values(obs)
     v2 = fm.values({n: (x * 1.1 if n.startswith(("mass", "v_")) else x) for n, x in obs.items()})
@@ -167,7 +168,7 @@ def test_runs_are_shared_and_seeds_are_the_diagnosis_own(cache):
 def test_ambiguity_names_a_separating_measurement():
     # without the bar and the velocities, outlet width and cohesion both only move the flow
     d = layout()
-    d["observable"] = [o for o in d["observable"] if o["name"] in ("mass_flow", "packing")]
+    d["observable"] = [o for o in d["observable"] if o["name"] in ("mass_flow", "fill_packing")]
     d["observable"][1]["uncertainty"] = 1.0  # packing useless
     truth = synthetic({"apparatus.outlet_delta_mm": -2.0}, 941)
     for o in d["observable"]:
@@ -214,7 +215,7 @@ def test_clogging_nodes_are_data_not_fitted():
     def clogging(model, setup, size="full", seed=0):
         out = fake_discharge(model, setup, size, seed)
         if setup.get("outlet_delta_mm", 0.0) < -2.0:
-            out = {k: v * 0.03 if not k.startswith("packing") else v for k, v in out.items()}
+            out = {k: v * 0.03 if "packing" not in k else v for k, v in out.items()}
         return out
 
     fakes = dict(FAKE, discharge=clogging)
