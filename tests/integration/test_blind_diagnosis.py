@@ -13,14 +13,18 @@ are shared by all cases through a session-wide cache on disk (``.pytest_cache``,
 engine's and the experiments' sources, so a changed simulator never reuses old runs; ``TDEM_BLIND_CACHE``
 points it elsewhere).
 
-The diagnosis (both versions): all five candidates and their pairs, 4 replicates + 20 design nodes (the
-smallest design whose surfaces keep their square terms with room to spare: 11 coefficients, 24 runs).
+The full diagnosis (the five-effect version and the self-test): all five candidates and their pairs, 4
+replicates + 20 design nodes (the smallest design whose surfaces keep their square terms with room to
+spare: 11 coefficients, 24 runs).
 
-* default run: five hidden effects at moderate strength: glass-wall friction 0.268 -> 0.10 (seen through
-  the discharge's wall/bulk velocity ratios), rolling resistance 0.001 -> 0.006, the outlet 2.25 mm
-  narrower, cohesion 4·10⁴ J/m³ (the range's upper bound) and a size spread of 0.25; two controls; and a
-  two-effect set (glass friction and rolling resistance together), which must not be forced into one
-  cause. 32 discharges in all.
+* ``slow``, the five-effect version: five hidden effects at moderate strength: glass-wall friction 0.268 ->
+  0.10 (seen through the discharge's wall/bulk velocity ratios), rolling resistance 0.001 -> 0.006, the
+  outlet 2.25 mm narrower, cohesion 4·10⁴ J/m³ (the range's upper bound) and a size spread of 0.25; two
+  controls; and a two-effect set (glass friction and rolling resistance together), which must not be forced
+  into one cause. 32 discharges, about 10 minutes of one core: more than the suite's budget leaves.
+* default run, the smaller version: the same layout, data sets and call with two candidates (glass-wall
+  friction and rolling resistance, and their pair) on 4 replicates + 6 nodes: the glass and rolling sets,
+  the two-effect set and one control. 14 discharges.
 * ``slow``: the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ and
   6 σ of the design's emulator on its most sensitive feature, and two controls (seeds 10000 onwards); the
   confusion matrix of docs/diagnose.md.
@@ -39,6 +43,8 @@ from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
 OPTS = {"candidates": None, "replicates": 4, "design_points": 20}
+#: the default run's smaller version: two candidates (and their pair), a quadratic over two parameters
+OPTS_SMALL = {"candidates": ["glass_wall_friction", "rolling_resistance"], "replicates": 4, "design_points": 6}
 
 
 def _source_hash() -> str:
@@ -63,16 +69,16 @@ def blind_cache(request):
     return EvalCache(path)
 
 
-def case(hidden: dict, seed: int, cache) -> dict:
+def case(hidden: dict, seed: int, cache, opts: dict = OPTS) -> dict:
     """The data set of one case: a simulation with ``hidden`` on from fill seed ``seed`` + measurement noise."""
-    assert seed not in diagnosis_seeds(0, OPTS["replicates"], OPTS["design_points"])
+    assert seed not in diagnosis_seeds(0, opts["replicates"], opts["design_points"])
     return synthetic_set(blindset.layout(), blindset.MODEL, hidden, "small", seed, cache, blindset.REL_SIGMA,
                          name=f"blind_{seed}")
 
 
-def run(data: dict, cache) -> dict:
-    """THE diagnosis call, the same for every case."""
-    return diagnose(data, blindset.MODEL, size="small", seed=0, cache=cache, **OPTS)
+def run(data: dict, cache, opts: dict = OPTS) -> dict:
+    """THE diagnosis call, the same for every case of a version."""
+    return diagnose(data, blindset.MODEL, size="small", seed=0, cache=cache, **opts)
 
 
 def summary(r):
@@ -80,7 +86,7 @@ def summary(r):
             {k: round(v["z_baseline"], 2) for k, v in r["features"].items()})
 
 
-# ------------------------------------------------------------------------------------------ default
+# ------------------------------------------------------------------------------------------ slow: five effects
 CASES = {"glass": ({"particle_glass.friction": 0.10}, 2101, "glass_wall_friction"),
          "rolling": ({"all.rolling_friction": 0.006}, 2102, "rolling_resistance"),
          "outlet": ({"apparatus.outlet_delta_mm": -2.25}, 2103, "outlet_width"),
@@ -97,6 +103,7 @@ def results(blind_cache):
     return {k: (h, t, run(case(h, s, blind_cache), blind_cache)) for k, (h, s, t) in CASES.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["control_a", "control_b"])
 def test_control_needs_no_cause(results, key):
     r = results[key][2]
@@ -113,6 +120,7 @@ def outcome(key, results) -> str:
     return f"{c['status']}: {c['name']}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", [
     "glass", "rolling", "spread",
     pytest.param("outlet", marks=pytest.mark.xfail(strict=True, reason=(
@@ -130,22 +138,55 @@ def test_hidden_effect_named_with_its_interval(results, key):
     assert outcome(key, results) in ("right", "ambiguous with the truth"), summary(results[key][2])
 
 
+@pytest.mark.slow
 def test_at_most_one_effect_ambiguous(results):
     out = {k: outcome(k, results) for k in EFFECTS}
     assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
 
 
+@pytest.mark.slow
 def test_two_effects_not_forced_into_one(results):
     c = results["pair"][2]["cause"]
     assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(results["pair"][2])
 
 
+@pytest.mark.slow
 def test_design_is_shared(results):
     runs = [r["runs"] for _, _, r in results.values()]
     assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
 
 
-# ------------------------------------------------------------------------------------------ slow: full
+# ------------------------------------------------------------------------------------------ default: smaller
+SMALL_CASES = {k: CASES[k] for k in ("glass", "rolling", "pair", "control_a")}
+
+
+@pytest.fixture(scope="module")
+def small_results(blind_cache):
+    return {k: (h, t, run(case(h, s, blind_cache, OPTS_SMALL), blind_cache, OPTS_SMALL))
+            for k, (h, s, t) in SMALL_CASES.items()}
+
+
+def test_small_control_needs_no_cause(small_results):
+    r = small_results["control_a"][2]
+    assert r["cause"]["status"] == "no cause needed", summary(r)
+
+
+@pytest.mark.parametrize("key", ["glass", "rolling"])
+def test_small_effect_named_with_its_interval(small_results, key):
+    assert outcome(key, small_results) == "right", summary(small_results[key][2])
+
+
+def test_small_two_effects_not_forced_into_one(small_results):
+    c = small_results["pair"][2]["cause"]
+    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(small_results["pair"][2])
+
+
+def test_small_design_is_shared(small_results):
+    runs = [r["runs"] for _, _, r in small_results.values()]
+    assert runs[0] > 0 and all(n == 0 for n in runs[1:]), runs
+
+
+# ------------------------------------------------------------------------------------------ slow: self-test
 @pytest.fixture(scope="module")
 def full_results(blind_cache):
     return self_test(blindset.layout(), blindset.MODEL, size="small", strengths=(3.0, 6.0), controls=2,
