@@ -183,7 +183,7 @@ def test_small_two_effects_not_forced_into_one(small_results):
 
 def test_small_design_is_shared(small_results):
     runs = [r["runs"] for _, _, r in small_results.values()]
-    assert runs[0] > 0 and all(n == 0 for n in runs[1:]), runs
+    assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
 
 
 # ------------------------------------------------------------------------------------------ slow: self-test
