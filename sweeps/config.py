@@ -153,8 +153,8 @@ class ParticlesConfig:
     def mean_cubed_radius(self) -> float:
         """E[r³] of the distribution [m³] (uniform in r: r³ (1 + s²) for spread s)."""
         if self.size_distribution == "discrete":
-            d = [0.5e-3 * x for x in self.psd_diameters_mm]
-            return float(sum(f * r**3 for f, r in zip(self.psd_number_fractions, d, strict=True)))
+            radii = [0.5e-3 * d for d in self.psd_diameters_mm]
+            return float(sum(f * r**3 for f, r in zip(self.psd_number_fractions, radii, strict=True)))
         return self.radius**3 * (1 + self.size_spread**2)
 
     def draw_radii(self, n: int, rng):

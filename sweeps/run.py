@@ -345,7 +345,8 @@ class ExchangerRun:
             if not len(pts):
                 break
             self._add(pts)
-            st.lift_until = self.sim.time + 2.0 * math.sqrt(2.0 * (z_top - z_surf) / 9.81)
+            g = abs(float(self.sim.gravity[None][2]))
+            st.lift_until = self.sim.time + 2.0 * math.sqrt(2.0 * (z_top - z_surf) / g)
             self.advance(st.lift_until - self.sim.time, "fill")
 
     def _settle_until_still(self, t_end: float) -> None:

@@ -7,8 +7,9 @@ the bulk of two boxes spanning the rig's width above and below the tube row — 
 sphere on the steel angle-iron bar at 2.7° and 4.0°.
 
 The fill's packing, not the bed's at the end of the discharge: it is taken with the gate closed, so the
-outlet cannot move it while size spread (denser) and cohesion (looser) do; the bed's packing at the end
-follows the flow's dilation and so carries the flow level a second time.
+outlet cannot move it while size spread and cohesion do (both raise it at E × 1e-5: cohesion deepens the
+overlaps, and the packing counts sphere volumes); the bed's packing at the end follows the flow's dilation
+and so carries the flow level a second time.
 """
 
 from __future__ import annotations

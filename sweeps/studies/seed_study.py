@@ -56,6 +56,14 @@ def model_with(mu_r: float, mu_s_pp: float | None = None, mu_r_pp: float | None 
     return m
 
 
+def _repose_deg(model: dict, mset, size: str, seed: int) -> tuple[float, float]:
+    """(angle [deg], wall time [s]) of the repose pot of ``mset``'s repose observable under ``model``."""
+    setup = {**mset.apparatus(), **dict(mset["repose_angle"].setup)}
+    t0 = time.perf_counter()
+    a = EXPERIMENTS["repose"](model, setup, size=size, seed=seed)["repose_angle"]
+    return math.degrees(a), time.perf_counter() - t0
+
+
 def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", seed: int = 0, log=print,
                     mu_s_pp: float | None = None) -> dict:
     """The repose pot and the beaker with the roll test's μr on the steel and glass pairs and a lower
@@ -63,15 +71,12 @@ def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", 
     pair no material test measured rolls and slides more freely."""
     mset = mset or load_measurements("seed_experiment")
     o = mset["repose_angle"]
-    setup = {**mset.apparatus(), **dict(o.setup)}
     rows = []
     for v in mu_r_pp_values:
-        t0 = time.perf_counter()
         m = model_with(mu_r, mu_s_pp, mu_r_pp=v)
-        a = EXPERIMENTS["repose"](m, setup, size=size, seed=seed)["repose_angle"]
+        deg, wall_s = _repose_deg(m, mset, size, seed)
         row = {"mu_r_pp": float(v), "mu_s_pp": m["particle_particle"].get("friction", 0.268),
-               "repose_deg": math.degrees(a), "repose_wall_s": time.perf_counter() - t0,
-               "beaker": beaker_check(m, mset, size=size, seed=seed)}
+               "repose_deg": deg, "repose_wall_s": wall_s, "beaker": beaker_check(m, mset, size=size, seed=seed)}
         rows.append(row)
         log(f"mu_r_pp {v:.4f}, mu_s_pp {row['mu_s_pp']:.3f}: repose {row['repose_deg']:.2f} deg "
             f"({row['repose_wall_s']:.0f} s), beaker "
@@ -123,12 +128,10 @@ def repose_scan(mu_s_values, mu_r: float, mset=None, size: str = "full", seed: i
     """
     mset = mset or load_measurements("seed_experiment")
     o = mset["repose_angle"]
-    setup = {**mset.apparatus(), **dict(o.setup)}
     rows = []
     for mu_s in mu_s_values:
-        t0 = time.perf_counter()
-        a = EXPERIMENTS["repose"](model_with(mu_r, mu_s), setup, size=size, seed=seed)["repose_angle"]
-        rows.append({"mu_s_pp": float(mu_s), "repose_deg": math.degrees(a), "wall_s": time.perf_counter() - t0})
+        deg, wall_s = _repose_deg(model_with(mu_r, mu_s), mset, size, seed)
+        rows.append({"mu_s_pp": float(mu_s), "repose_deg": deg, "wall_s": wall_s})
         log(f"repose: mu_s_pp {mu_s:.3f} -> {rows[-1]['repose_deg']:.2f} deg ({rows[-1]['wall_s']:.0f} s)")
     rows.sort(key=lambda r: r["mu_s_pp"])
     target, sig = o.value, o.uncertainty
