@@ -27,6 +27,7 @@ import geometry as geo
 from sweeps import frames as run_frames
 from sweeps import start
 from sweeps.config import RunConfig, to_toml
+from sweeps.insertion import free_spots
 from sweeps.sensors import AreaBox, TrackRecorder, area_velocities, batch_mean, mser_truncation
 from sweeps.thermal import CELSIUS, ThermalSensors, thermal_model
 from sweeps.vtk_series import VtkSeries
@@ -416,39 +417,12 @@ class ExchangerRun:
         z_surf = float(np.percentile(top, 90)) if len(top) > 20 else g.height - 20 * rm
         z_lo, z_hi = min(g.height - 6 * rm, z_surf - 2 * rm), g.height - rm
         a = s["active"] & (s["position"][:, 2] > z_lo - 2 * rm)
-        existing = s["position"][a]
-        cell = 2 * rm
-        grid: dict = {}
-        for p in existing:
-            grid.setdefault(tuple((p // cell).astype(int)), []).append(p)
-        placed = []
         tries = min(20 * n, 20000)
         cand = np.column_stack([self.rng.uniform(rm, g.width - rm, tries), self.rng.uniform(rm, g.depth - rm, tries),
                                 self.rng.uniform(z_lo, z_hi, tries)])
         cand = cand[np.argsort(cand[:, 2])]  # lowest first: fill the holes of the surface
         ok = self.space.clearance(cand[:, 0], cand[:, 2], rm)
-        d2 = (2 * rm) ** 2
-        for p in cand[ok]:
-            c = (p // cell).astype(int)
-            hit = False
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for dz in (-1, 0, 1):
-                        for q in grid.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
-                            if (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2 < d2:
-                                hit = True
-                                break
-                        if hit:
-                            break
-                    if hit:
-                        break
-                if hit:
-                    break
-            if not hit:
-                placed.append(p)
-                grid.setdefault(tuple(c), []).append(p)
-                if len(placed) >= n:
-                    break
+        placed = free_spots(s["position"][a], cand[ok], 2 * rm, n)
         free = self.capacity - self.sim.particles.count()
         placed = placed[: max(0, free)]
         self._add(np.array(placed).reshape(-1, 3), velocity, recycled)

@@ -1,0 +1,81 @@
+"""Free spots for new particles: random sequential addition against the particles already there.
+
+The exchanger inserts particles (the fill's top-up, the recycled stream, a pour) at random points of a slab,
+lowest first so the holes of the surface fill before the layer above them. A point is taken when its centre
+lies at least one diameter from every particle already in the slab and from every point taken before it, in
+the order given: the classic random sequential addition, whose outcome depends on the order, so the order is
+part of the contract.
+
+Why a k-d tree (:class:`scipy.spatial.cKDTree`): the test against the existing particles does not depend on
+the order, so it runs for all points at once; only the points that pass it (few, once the slab is full) go
+through the sequential loop. Distances are compared exactly as ``dx² + dy² + dz² < d²`` in float64, so the
+points taken are the same bits whichever way they are found.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: neighbour searches reach this much past the diameter; the exact test decides
+_REACH = 1.0 + 1e-9
+
+
+def _overlaps(p: np.ndarray, q: np.ndarray, d2: float) -> np.ndarray:
+    """Whether each pair of rows of ``p`` and ``q`` lies closer than √d2 (the exact test, in this order)."""
+    return (p[..., 0] - q[:, 0]) ** 2 + (p[..., 1] - q[:, 1]) ** 2 + (p[..., 2] - q[:, 2]) ** 2 < d2
+
+
+def _clear_of(tree: cKDTree, points: np.ndarray, cand: np.ndarray, diameter: float) -> np.ndarray:
+    """Whether each candidate keeps one diameter from all ``points`` (those in ``tree``)."""
+    near = tree.query_ball_point(cand, diameter * _REACH)
+    counts = np.fromiter(map(len, near), int, len(near))
+    if not counts.any():
+        return np.ones(len(cand), bool)
+    ci = np.repeat(np.arange(len(cand)), counts)
+    pj = np.concatenate([np.asarray(js, int) for js in near if js])
+    hit = ci[_overlaps(cand[ci], points[pj], diameter * diameter)]
+    return np.bincount(hit, minlength=len(cand)) == 0
+
+
+def free_spots(existing: np.ndarray, candidates: np.ndarray, diameter: float, n: int) -> np.ndarray:
+    """The first ``n`` candidates, in their order, that keep one ``diameter`` from the existing centres
+    and from each other (random sequential addition).
+
+    Parameters
+    ----------
+    existing : (m, 3) array
+        Centres already there [m].
+    candidates : (k, 3) array
+        Points to try, in the order they are tried [m].
+    diameter : float
+        Least centre-to-centre distance [m].
+    n : int
+        At most this many are taken.
+
+    Returns
+    -------
+    (j, 3) array
+        The points taken, j <= n, in the order taken.
+    """
+    existing = np.asarray(existing, float).reshape(-1, 3)
+    cand = np.asarray(candidates, float).reshape(-1, 3)
+    if n <= 0 or not len(cand):
+        return np.zeros((0, 3))
+    d2 = diameter * diameter
+    if len(existing):
+        cand = cand[_clear_of(cKDTree(existing), existing, cand, diameter)]
+    if not len(cand):
+        return np.zeros((0, 3))
+    among = cKDTree(cand).query_ball_point(cand, diameter * _REACH)
+    taken = np.zeros(len(cand), bool)
+    order: list[int] = []
+    for i, js in enumerate(among):
+        earlier = [j for j in js if j < i and taken[j]]
+        if earlier and _overlaps(cand[i], cand[earlier], d2).any():
+            continue
+        taken[i] = True
+        order.append(i)
+        if len(order) >= n:
+            break
+    return cand[order]
