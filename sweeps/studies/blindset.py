@@ -3,8 +3,10 @@
 Observables (every set, every hidden case, the same): the mini rig's discharge (0.4 s after 0.3 s of
 settling, size "small") — mass flow, the packing of the settled fill before the gate opens (solids volume
 over the free volume: the filled rig weighed), and the downward velocities in the glass-wall layer and in
-the bulk of two boxes spanning the rig's width above and below the tube row — and the rolling times of one
-sphere on the steel angle-iron bar at 2.7° and 4.0°.
+the bulk of two boxes spanning the rig's width above and below the tube row —, the mass flow of the same
+fill through a slot widened from 12 to 16 mm (:data:`WIDE_MM`; the flow against the width, Beverloo's
+line, which an effective outlet width shifts and a change of the flow's level alone does not), and the
+rolling times of one sphere on the steel angle-iron bar at 2.7° and 4.0°.
 
 The fill's packing, not the bed's at the end of the discharge: it is taken with the gate closed, so the
 outlet cannot move it while size spread and cohesion do (both raise it at E × 1e-5: cohesion deepens the
@@ -19,6 +21,9 @@ import copy
 #: velocity boxes over the whole mini rig width, above and below the tube row (x, z in mm; tubes at z 82-98)
 BOXES = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
 DISCHARGE_S = 0.4
+#: the second slot width [mm] (the mini rig's own is 12 mm): wider, not narrower, so that no hidden outlet
+#: offset of the range (± 3 mm) brings it near the clogging widths below 2.5 d
+WIDE_MM = 16.0
 
 #: the baseline model of the blind tests: the defaults with all Young's moduli × 1e-5 (the default is 1e-4):
 #: a 3.2× longer time step. Data and diagnosis share it, so it biases neither; the overlaps under the mini
@@ -29,7 +34,9 @@ OBSERVABLES = (
     [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
       "setup": {"discharge_s": DISCHARGE_S}},
      {"name": "fill_packing", "quantity": "fill_packing_fraction", "unit": "1", "experiment": "discharge",
-      "setup": {"discharge_s": DISCHARGE_S}}]
+      "setup": {"discharge_s": DISCHARGE_S}},
+     {"name": f"mass_flow_{WIDE_MM:g}", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
+      "setup": {"discharge_s": DISCHARGE_S, "outlet_width_mm": WIDE_MM}}]
     + [{"name": f"v_{b}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
         "setup": {"discharge_s": DISCHARGE_S, "x_mm": x, "z_mm": z, "layer": lay}}
        for b, (x, z) in BOXES.items() for lay in ("wall", "bulk")]

@@ -131,17 +131,23 @@ CLOG_FRACTION = 0.25
 
 
 def _clogged(fm, F: np.ndarray, replicate: np.ndarray, i: int) -> list[str]:
-    """The discharge setups (feature groups) in which node i clogs: its flow level below ``CLOG_FRACTION`` of
-    the replicates' mean. Intermittent clogging is a different regime from the flow a quadratic surface
-    follows: those nodes are kept as data (jammed / clogged) but not fitted."""
+    """The discharge setups (feature groups) in which node i clogs: its flow level (or its flow against
+    another width's) below ``CLOG_FRACTION`` of the replicates' mean. Intermittent clogging is a different
+    regime from the flow a quadratic surface follows: those nodes are kept as data (jammed / clogged) but not
+    fitted."""
     out = []
     for k, ft in enumerate(fm.features):
-        if ft.kind != "level":
+        if ft.kind not in ("level", "width_ratio"):
             continue
         ref = np.nanmean(F[replicate, k])
         if np.isfinite(F[i, k]) and F[i, k] < ref + math.log(CLOG_FRACTION):
             out.append(ft.setup)
     return out
+
+
+def _touches(fm, ft, groups: list[str]) -> bool:
+    """Whether a feature is, or reads an observable of, one of the setups ``groups``."""
+    return ft.setup in groups or any(fm.owner.get(n) in groups for n, _ in ft.terms)
 
 
 def _active(fm, ms, params) -> np.ndarray:
@@ -196,7 +202,7 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
     for i, nd in enumerate(nodes):
         nd["clogged"] = _clogged(fm, F, des.replicate, i)
         for k, ft in enumerate(fm.features):
-            if ft.setup in nd["clogged"]:
+            if _touches(fm, ft, nd["clogged"]):
                 F[i, k] = np.nan
     failed = np.array([bool(nd["failed"]) or nd["jammed"] or bool(nd["clogged"]) for nd in nodes])
     em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params),

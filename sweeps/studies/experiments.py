@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sweeps.studies import fills
+
 G = 9.81
 
 
@@ -439,6 +441,12 @@ def _preset_outlet_mm(geom: str) -> float:
     return float(read_toml(p, ValueError, "geometry file")["outlet_width_mm"])
 
 
+def _geometry_text(geom: str) -> str:
+    """A geometry preset name as it is, a geometry file as its text (what a fill's key holds)."""
+    p = Path(geom)
+    return p.read_text() if p.suffix == ".toml" and p.is_file() else geom
+
+
 def _probe_sampler(probes, depth: float, rows: list):
     """A sampler for :meth:`sweeps.run.ExchangerRun.add_sampler` that records, one row per sample, the
     downward velocity of each probe ``(key, AreaBox, layer)``: layer "wall" / "bulk" as the run measures its
@@ -518,6 +526,40 @@ def window_stats(series, t_open: float, window_s) -> dict:
     return out
 
 
+def _run_config(run: dict, pc, mc, materials, keep_fill: bool):
+    """The RunConfig of a discharge; ``keep_fill``: write ``fill.npz`` at the opening (and no other
+    checkpoint), for a discharge at another width to start from."""
+    from sweeps.config import RunConfig, from_dict
+
+    output = {"frame_interval_s": 0.0}
+    if keep_fill:
+        output["checkpoint_interval_s"] = FILL_ONLY_CHECKPOINT_S
+    cfg = from_dict(RunConfig, {"run": run, "output": output})
+    return RunConfig(run=cfg.run, particles=pc, model=mc, materials=materials, output=cfg.output)
+
+
+#: a checkpoint interval no run reaches: the only checkpoint written before the end is fill.npz
+FILL_ONLY_CHECKPOINT_S = 1e9
+
+
+def _shared_fill(fill_key: str, run: dict, pc, mc, materials, out: Path) -> Path:
+    """The kept fill of ``fill_key`` (:mod:`sweeps.studies.fills`), made now (a fill at the nominal width,
+    no discharge) if this process has none."""
+    from sweeps.run import ExchangerRun
+    from taichi_dem import runtime
+
+    kept = fills.get(fill_key)
+    if kept is not None:
+        return kept
+    nominal = {k: v for k, v in run.items() if k not in ("outlet_width_mm", "start_from")}
+    nominal["discharge_s"] = 0.0
+    where = out / "nominal_fill"
+    runtime.reset()
+    ExchangerRun(_run_config(nominal, pc, mc, materials, keep_fill=True), where).execute()
+    runtime.reset()
+    return fills.put(fill_key, where)
+
+
 def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
                   arch: str = "cpu") -> dict[str, float]:
     """Steady discharge of the exchanger: mass flow, area velocities and retained particle count.
@@ -549,7 +591,6 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
     steady window (the simulation's statistical uncertainty, σ_pred in :mod:`sweeps.studies.validate`).
     """
     _check_size(size)
-    from sweeps.config import RunConfig, from_dict
     from sweeps.run import ExchangerRun
     from sweeps.sensors import batch_mean
     from taichi_dem import runtime
@@ -578,13 +619,21 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
             # one thread and one chunk: the bits, and so the stored result, do not depend on the cores a
             # run gets (a diagnosis shares its runs between machines, workers and test processes)
             run.update(execution="serial", chunks=1)
-        delta = float(setup.get("outlet_delta_mm", 0.0))
-        if size == "full" and "outlet_width_mm" in setup:
-            run["outlet_width_mm"] = float(setup["outlet_width_mm"]) + delta
-        elif delta != 0.0:
-            run["outlet_width_mm"] = _preset_outlet_mm(geom) + delta
-        cfg = from_dict(RunConfig, {"run": run, "output": {"frame_interval_s": 0.0}})
-        cfg = RunConfig(run=cfg.run, particles=pc, model=mc, materials=_materials(setup), output=cfg.output)
+        nominal = _preset_outlet_mm(geom)
+        width = nominal
+        if "outlet_width_mm" in setup and (size == "full" or setup.get("geometry") == "mini"):
+            width = float(setup["outlet_width_mm"])
+        width += float(setup.get("outlet_delta_mm", 0.0))
+        materials = _materials(setup)
+        # a geometry block is written into this run's own folder, which goes with it: no other run can
+        # start from its fill; a preset or a geometry file can be shared
+        shareable = isinstance(geom, str) and (size == "small" or not isinstance(setup.get("geometry"), dict))
+        fill_key = fills.key(_geometry_text(geom), run, pc, mc, materials)
+        if width != nominal:
+            run["outlet_width_mm"] = width
+            if shareable:
+                run["start_from"] = str(_shared_fill(fill_key, run, pc, mc, materials, out))
+        cfg = _run_config(run, pc, mc, materials, keep_fill=shareable and "start_from" not in run)
         runtime.reset()
         runner = ExchangerRun(cfg, out)
         probes = {id(q): _probe(k, q, runner.g) for k, q in enumerate(probe_reqs)}
@@ -593,6 +642,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
             runner.add_sampler(_probe_sampler(list(probes.values()), runner.g.depth, probe_rows))
         summary = runner.execute()
         runtime.reset()
+        if (out / "fill.npz").is_file():
+            fills.put(fill_key, out)
         if "window_s" in setup and summary["status"] == "ok":
             summary["steady"] = window_stats(out / "timeseries.csv", summary["discharge"]["opened_at_s"],
                                              setup["window_s"])

@@ -7,6 +7,10 @@ slows the wall layer against the bulk) drowns in it. The features are a fixed li
 observables (nothing is lost; the map is invertible) that puts the common level in one feature:
 
 * per discharge setup, ``level`` = ln Q (the mass flow; without one, the mean ln v of the bulk velocities);
+  a setup that differs from an earlier one with a mass flow only in ``outlet_width_mm`` (it starts from
+  that one's fill, :mod:`sweeps.studies.fills`) gives ``width_ratio:<flow>`` = ln Q − ln Q_earlier instead:
+  the flow against the width (Beverloo's exponent and its offset k d), which an effective outlet width
+  moves and a change of the level alone does not; the two flows share a fill, and the ratio cancels it;
 * per velocity box with both layers, ``wall_ratio:<box>`` = ln v_wall − ln v_bulk (glass friction's
   signature; the level cancels); a box measured in depth bands from the glass (``y_mm``) gives
   ``wall_ratio:<box>:<band>`` = ln v_band − ln v_deepest for each band but the deepest (the bulk when
@@ -41,7 +45,7 @@ class Feature:
 
     name: str
     terms: tuple[tuple[str, float], ...]
-    kind: str  # level | wall_ratio | share | rolling | value
+    kind: str  # level | width_ratio | wall_ratio | share | rolling | value
     setup: str = ""  # the group (experiment setup) it belongs to: the unit of leave-one-setup-out
 
 
@@ -51,6 +55,7 @@ class FeatureMap:
 
     features: list[Feature]
     quantities: dict[str, str]
+    owner: dict[str, str] = field(default_factory=dict)  # observable -> the group (setup) that measures it
     index: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self):
@@ -148,9 +153,12 @@ def feature_map(ms) -> FeatureMap:
     """The features of a measurement set (see the module docstring), in a fixed order."""
     feats: list[Feature] = []
     quantities = {o.name: o.quantity for o in ms.observables}
+    owner: dict[str, str] = {}
+    widths: list[tuple[dict, str]] = []  # (setup without its width, its first flow) of earlier discharges
     for gi, (exp, setup) in enumerate(ms.runs()):
         group = f"{exp}{gi}"
         reqs = setup["observables"]
+        owner.update((r["name"], group) for r in reqs)
         if exp != "discharge":
             for r in reqs:
                 kind = "rolling" if r["quantity"] == "rolling_time" else "value"
@@ -166,8 +174,14 @@ def feature_map(ms) -> FeatureMap:
         else:
             ref = [_reference(b) for b in boxes.values()]
             level = tuple((n, 1.0 / len(ref)) for n in ref)
-        if flows or boxes:
+        same_fill = _same_fill(setup, widths) if flows else None
+        if same_fill is not None:
+            feats.append(Feature(f"width_ratio:{flows[0]}", ((flows[0], 1.0), (same_fill, -1.0)), "width_ratio",
+                                 group))
+        elif flows or boxes:
             feats.append(Feature(f"level:{flows[0] if flows else 'velocity'}", level, "level", group))
+        if flows:
+            widths.append((_without_width(setup), flows[0]))
         for f in flows[1:]:
             feats.append(Feature(f"flow:{f}", ((f, 1.0), (flows[0], -1.0)), "share", group))
         for bid, layers in boxes.items():
@@ -192,9 +206,21 @@ def feature_map(ms) -> FeatureMap:
         for r in reqs:
             if r["quantity"] not in ("mass_flow", "velocity"):
                 feats.append(Feature(r["name"], ((r["name"], 1.0),), "value", group))
-    fm = FeatureMap(feats, quantities)
+    fm = FeatureMap(feats, quantities, owner)
     _check_rank(fm, ms)
     return fm
+
+
+def _without_width(setup: dict) -> dict:
+    return {k: v for k, v in setup.items() if k not in ("outlet_width_mm", "observables")}
+
+
+def _same_fill(setup: dict, earlier: list[tuple[dict, str]]) -> str | None:
+    """The flow of an earlier discharge setup this one differs from only in ``outlet_width_mm``, or None."""
+    if "outlet_width_mm" not in setup:
+        return None
+    mine = _without_width(setup)
+    return next((flow for other, flow in earlier if other == mine), None)
 
 
 def _check_rank(fm: FeatureMap, ms) -> None:

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from sweeps.studies import fills
 from sweeps.studies.experiments import run_discharge
 
 #: a wedge hopper slice 40 × 12 × 60 mm, no tubes, glass front: a few hundred 4 mm particles
@@ -41,6 +42,28 @@ def test_batch_discharge_clogs_with_a_discrete_psd(tmp_path):
     phi = out["fill_packing_fraction"]
     assert 0.40 < phi < 0.64, phi  # a settled thin slice: its walls loosen the packing
     assert s["fill"]["packing_fraction_free_volume"] == pytest.approx(phi)
+
+
+def test_a_second_outlet_width_starts_from_the_fill_of_the_nominal_one(tmp_path):
+    """A discharge at another width continues the nominal width's fill (the gate shut, the slot's width
+    cannot change it); the result is the same whether that fill was kept from the nominal discharge or made
+    anew."""
+    geom = tmp_path / "slice40.toml"
+    geom.write_text("\n".join(f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
+                               for k, v in SLICE.items()) + "\n")
+    base = {"geometry": str(geom), "particles": {"diameter_mm": 4.0}, "settle_s": 0.15, "discharge_s": 0.2}
+    obs = [{"name": "q", "quantity": "mass_flow"}, {"name": "n", "quantity": "fill_particle_count"}]
+    fills.clear()
+    nominal = run_discharge(MODEL, {**base, "observables": obs}, size="full", seed=5)
+    wide_dir = tmp_path / "wide"
+    wide = run_discharge(MODEL, {**base, "outlet_width_mm": 20.0, "observables": obs, "out_dir": str(wide_dir)},
+                         size="full", seed=5)
+    assert "start_from" in (wide_dir / "config.toml").read_text()
+    assert wide["n"] == nominal["n"]  # the same fill
+    assert wide["q"] > 1.2 * nominal["q"] > 0, (wide, nominal)
+    fills.clear()
+    again = run_discharge(MODEL, {**base, "outlet_width_mm": 20.0, "observables": obs}, size="full", seed=5)
+    assert again == wide
 
 
 def test_settling_criterion_and_depth_bands(tmp_path):

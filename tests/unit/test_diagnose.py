@@ -8,7 +8,8 @@ The fakes mimic the mini rig: a discharge whose flow LEVEL scatters by 6 % from 
 * rolling resistance slows the sphere (and the flow a little);
 * size spread raises the packing (and the flow a little);
 * cohesion lowers flow and packing;
-* the outlet width scales the flow and every velocity together (Beverloo), nothing else.
+* the outlet width scales the flow and every velocity together (Beverloo, (W − 0.9 mm)^1.5 at the
+  nominal 12 mm and at a second width of the layout), nothing else.
 
 Data sets come from seeds the diagnosis never uses (it uses 0 .. replicates + design_points − 1).
 """
@@ -38,7 +39,8 @@ def fake_discharge(model, setup, size="full", seed=0):
     k = _k(model, setup)
     rng = np.random.default_rng(1000 + seed)
     level = math.exp(0.06 * rng.normal())
-    q = 0.06 * level * (1 + 0.09 * k["d"]) ** 1.5 * (1 - 0.06 * k["c"]) * (1 - 2.0 * k["r"]) * (1 + 0.1 * k["s"])
+    width = setup.get("outlet_width_mm", 12.0) + k["d"]
+    q = 0.06 * level * ((width - 0.9) / 11.1) ** 1.5 * (1 - 0.06 * k["c"]) * (1 - 2.0 * k["r"]) * (1 + 0.1 * k["s"])
     q *= 1 - 0.1 * k["g"]
     ratio = math.exp(-0.8 * k["g"] + 0.02 * rng.normal())
     share = {"up": 0.40 * math.exp(0.02 * rng.normal()), "low": 0.42 * math.exp(0.02 * rng.normal())}
@@ -107,8 +109,9 @@ def test_features_are_invertible_and_carry_the_level():
     assert len(fm) == len(ms.names())
     kinds = {f.name: f.kind for f in fm.features}
     assert kinds["level:mass_flow"] == "level" and sum(k == "wall_ratio" for k in kinds.values()) == 2
-    obs = {"mass_flow": 0.06, "fill_packing": 0.58, "v_up_wall": 0.02, "v_up_bulk": 0.025, "v_low_wall": 0.021,
-           "v_low_bulk": 0.024, "t_roll_27": 3.2, "t_roll_40": 2.6}
+    assert kinds["width_ratio:mass_flow_16"] == "width_ratio"
+    obs = {"mass_flow": 0.06, "mass_flow_16": 0.1, "fill_packing": 0.58, "v_up_wall": 0.02, "v_up_bulk": 0.025,
+           "v_low_wall": 0.021, "v_low_bulk": 0.024, "t_roll_27": 3.2, "t_roll_40": 2.6}
     v1 = fm.values(obs)
     v2 = fm.values({n: (x * 1.1 if n.startswith(("mass", "v_")) else x) for n, x in obs.items()})
     moved = {n for n, a, b in zip(fm.names, v1, v2, strict=True) if abs(a - b) > 1e-12}
@@ -134,7 +137,6 @@ def test_surface_noise_term_and_interval_against_a_known_line():
     ({"particle_glass.friction": 0.12}, "glass_wall_friction", 901),
     ({"all.rolling_friction": 0.008}, "rolling_resistance", 905),
     ({"particles.size_spread": 0.15}, "size_spread", 903),
-    ({"apparatus.outlet_delta_mm": 1.5}, "outlet_width", 904),
 ])
 def test_hidden_effect_is_named_and_covered(cache, hidden, name, seed):
     r = run(synthetic(hidden, seed), cache)
@@ -144,6 +146,21 @@ def test_hidden_effect_is_named_and_covered(cache, hidden, name, seed):
     assert coverage(r, hidden) is True, r["candidates"][0]["params"]
     # the weight that goes to models with this effect (alone or with another)
     assert sum(x["weight"] for x in r["candidates"] if name in x["members"]) > 0.9
+
+
+def test_outlet_width_is_named_in_most_realisations(cache):
+    """The outlet moves the flow level (6 % realisation scatter) and the flow against the width only: a
+    single realisation can miss it, so its rate over eight is asserted: at least 6 named with an interval
+    that covers the truth, and no other cause named alone."""
+    hidden = {"apparatus.outlet_delta_mm": -2.0}
+    out = []
+    for seed in range(940, 948):
+        r = run(synthetic(hidden, seed), cache)
+        c = r["cause"]
+        out.append("right" if c["status"] == "cause found" and c["name"] == "outlet_width" and coverage(r, hidden)
+                   else f"{c['status']}: {c['name'] or c['tied']}")
+    assert sum(o == "right" for o in out) >= 6, out
+    assert not any(o.startswith("cause found") for o in out), out
 
 
 @pytest.mark.parametrize("seed", [911, 912])
