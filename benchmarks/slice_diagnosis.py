@@ -42,12 +42,16 @@ def slice_geometry(depth_mm: float = 20.0, outlet_mm: float = 12.0) -> dict:
             "front_material": "glass"}
 
 
+#: the discharge observed [s] (after 0.6 s of settling)
+DISCHARGE_S = 1.0
+
+
 def layout(depth_mm: float = 20.0) -> dict:
     """The set's layout (placeholder values): mass flow and wall/bulk velocities in areas a-d."""
     obs = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
-            "setup": {}, "value": 1.0, "uncertainty": 1.0}]
+            "setup": {"discharge_s": DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}]
     obs += [{"name": f"v_{a}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
-             "setup": {"area": a, "layer": lay}, "value": 1.0, "uncertainty": 1.0}
+             "setup": {"area": a, "layer": lay, "discharge_s": DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}
             for a in "abcd" for lay in ("wall", "bulk")]
     return {"set": {"name": "slice_blind", "kind": "simulation"},
             "apparatus": {"geometry": slice_geometry(depth_mm)}, "particles": {"diameter_mm": 4.0},

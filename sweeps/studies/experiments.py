@@ -579,7 +579,14 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
     ``discharge_s`` (default 5 s) of discharge; on 2 CPU
     cores the seed rig takes hours. ``small`` — the ``mini`` preset (80 × 16 × 140 mm, 12 mm slot; NOT a scale
     model: its outlet is widened against clogging) whatever the apparatus, 0.3 s settling, 1.0 s discharge;
-    for smoke tests only. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
+    for smoke tests only; an ``outlet_width_mm`` is honoured there only when the apparatus is the mini rig
+    itself. ``setup["out_dir"]`` keeps the run folder (default: a temporary one, deleted).
+
+    A width other than the apparatus' own (``outlet_width_mm``, ``outlet_delta_mm``) starts from the fill
+    made at the apparatus' own width (``run.start_from``, the fill kept by :mod:`sweeps.studies.fills`,
+    made anew without a discharge where this process has none): the fill is taken with the gate shut, so
+    two widths of one set share their fill, and a second width costs only its discharge. A geometry block
+    (not a preset or a file) fills anew at every width.
 
     The setup may also give ``settle_ke_j`` (the settling criterion, :class:`sweeps.config.RunSection`),
     ``jam_time_s`` (how long without outflow counts as stopped) and, for a velocity, a depth band ``y_mm``

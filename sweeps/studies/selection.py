@@ -28,7 +28,10 @@ with u fixed at the baseline. Weights w_i ∝ exp(−score_i / 2) over the basel
 Decision (margin Δ = 4 between candidates, a weight ratio of e² ≈ 7.4; Δ₀ = 6 over the baseline, e³ ≈ 20,
 because the best of many candidates beats a correct baseline by chance more often than any one does):
 
-* a two-effect candidate counts only if it beats both of its single effects by Δ (else the simpler is kept);
+* a two-effect candidate counts only if it beats both of its single effects by Δ₀ (else the simpler is
+  kept): adding a second effect to one is the same choice as adding the first to the baseline, and the
+  best of the pairs that contain the true effect beats it by chance as the best of all candidates beats a
+  correct baseline;
 * **no cause needed** when no candidate beats the baseline by Δ₀ and the baseline's χ² at its own
   prediction is below the 95 % quantile of χ²(K) (else **none explains the residuals**);
 * else the best candidate is the **cause found** when it beats every other counted candidate by Δ and its
@@ -209,7 +212,7 @@ def decide(results: list[dict], baseline: dict, margin: float = MARGIN,
     for r in results:
         if len(r["members"]) > 1:
             singles = [by[m]["score"] for m in r["members"] if m in by]
-            if singles and r["score"] > min(singles) - margin:
+            if singles and r["score"] > min(singles) - margin_baseline:
                 continue
         counted.append(r)
     allscores = np.array([baseline["score"]] + [r["score"] for r in results])

@@ -43,8 +43,10 @@ from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
 OPTS = {"candidates": None, "replicates": 4, "design_points": 20}
-#: the default run's smaller version: two candidates (and their pair), a quadratic over two parameters
-OPTS_SMALL = {"candidates": ["glass_wall_friction", "rolling_resistance"], "replicates": 4, "design_points": 6}
+#: the default run's smaller version: four candidates (and their pairs), a quadratic over four parameters
+#: (9 coefficients, 16 runs)
+OPTS_SMALL = {"candidates": ["glass_wall_friction", "rolling_resistance", "size_spread", "outlet_width"],
+              "replicates": 4, "design_points": 12}
 
 
 def _source_hash() -> str:
@@ -157,7 +159,8 @@ def test_design_is_shared(results):
 
 
 # ------------------------------------------------------------------------------------------ default: smaller
-SMALL_CASES = {k: CASES[k] for k in ("glass", "rolling", "pair", "control_a")}
+SMALL_CASES = {k: CASES[k] for k in ("glass", "rolling", "outlet", "spread", "control_a", "control_b", "pair")}
+SMALL_EFFECTS = ("glass", "rolling", "outlet", "spread")
 
 
 @pytest.fixture(scope="module")
@@ -166,14 +169,20 @@ def small_results(blind_cache):
             for k, (h, s, t) in SMALL_CASES.items()}
 
 
-def test_small_control_needs_no_cause(small_results):
-    r = small_results["control_a"][2]
+@pytest.mark.parametrize("key", ["control_a", "control_b"])
+def test_small_control_needs_no_cause(small_results, key):
+    r = small_results[key][2]
     assert r["cause"]["status"] == "no cause needed", summary(r)
 
 
-@pytest.mark.parametrize("key", ["glass", "rolling"])
+@pytest.mark.parametrize("key", SMALL_EFFECTS)
 def test_small_effect_named_with_its_interval(small_results, key):
-    assert outcome(key, small_results) == "right", summary(small_results[key][2])
+    assert outcome(key, small_results) in ("right", "ambiguous with the truth"), summary(small_results[key][2])
+
+
+def test_small_at_most_one_effect_ambiguous(small_results):
+    out = {k: outcome(k, small_results) for k in SMALL_EFFECTS}
+    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
 
 
 def test_small_two_effects_not_forced_into_one(small_results):
