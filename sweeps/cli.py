@@ -413,14 +413,21 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
                  help="Self-test: set the hidden values with the emulator of a design this large")] = None,
              strength: Annotated[list[float] | None, typer.Option(
                  "--strength", help="Self-test: hidden strengths in σ of one data set (default 3 and 6)")] = None,
+             candidates: Annotated[str | None, typer.Option(
+                 "--candidates", help="Comma-separated candidate effects (default: all of them)")] = None,
              store: StoreOpt = None, no_store: NoStoreOpt = False, arch: ArchOpt = None, jobs: JobsOpt = 1,
              scheduler: SchedOpt = None):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.executors import make_executor
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
+    from sweeps.studies.diagnose import CANDIDATES
 
+    names = _names(candidates)
+    unknown = [c for c in names or () if c not in CANDIDATES]
+    if unknown or names == []:
+        _fail(f"--candidates: {', '.join(unknown) or 'none given'} not among {', '.join(CANDIDATES)}")
     if self_test:
-        _data_command(cmd_selftest, out or _default_out("selftest"), size=size,
+        _data_command(cmd_selftest, out or _default_out("selftest"), size=size, candidates=names,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,
                       margin=margin, pairs=pairs, controls=controls, strengths=tuple(strength or (3.0, 6.0)),
                       reference_design_points=reference_design_points, store=_run_store(store, no_store), arch=arch)
@@ -429,7 +436,7 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
         _fail("diagnose needs a measurement set (or --self-test)")
     out = out or _default_out("diagnose")
     _data_command(cmd_diagnose, out, data=data, model=model, size=size,
-                  seed=seed or 0, observables=_names(observables), cache=cache, replicates=replicates,
+                  seed=seed or 0, observables=_names(observables), candidates=names, cache=cache, replicates=replicates,
                   design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
                   store=_run_store(store, no_store), arch=arch,
                   executor=None if jobs == 1 and scheduler is None else make_executor(jobs, scheduler))

@@ -91,11 +91,13 @@ def cmd_calibrate(data: str, params: list[str], observables: list[str] | None = 
 def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosis"), size: str = "full",
                  seed: int = 0, observables: list[str] | None = None, cache: str | None = None,
                  replicates: int = 4, design_points: int = 20, margin: float = 4.0, pairs: bool = True,
-                 data_realisations: float = 1.0, store=None, arch: str | None = None, executor=None) -> str:
+                 data_realisations: float = 1.0, store=None, arch: str | None = None, executor=None,
+                 candidates: list[str] | None = None) -> str:
     from sweeps.studies.diagnose import diagnose, markdown
     from sweeps.studies.experiments import with_arch
 
-    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, cache=_cache(cache, store),
+    r = diagnose(_set(data, observables), load_model(model), size=size, seed=seed, candidates=candidates,
+                 cache=_cache(cache, store),
                  replicates=replicates, design_points=design_points, margin=margin, pairs=pairs,
                  data_realisations=data_realisations, experiments=with_arch(arch), executor=executor)
     _write(out, "diagnosis", r, markdown(r))

@@ -225,6 +225,8 @@ def test_cli_diagnose_needs_a_set_or_self_test():
 
     res = CliRunner().invoke(app, ["diagnose"])
     assert res.exit_code == 2 and "--self-test" in res.output
+    res = CliRunner().invoke(app, ["diagnose", "--self-test", "--candidates", "rolling_resistance,moisture"])
+    assert res.exit_code == 2 and "moisture" in res.output and "glass_wall_friction" in res.output
 
 
 def test_clogging_nodes_are_data_not_fitted():
