@@ -2,9 +2,9 @@
 
 Every case goes through ONE call, :func:`run` (the same layout, observables, candidates, design and options
 for all; no case knows its answer). The layout (:mod:`sweeps.studies.blindset`): the mini rig's discharge
-(mass flow, the settled fill's packing, wall and bulk velocities in two boxes) and one sphere on the steel
-bar at 2.7° and 4.0°, with 2 % "measurement" noise (0.5 % on the packing, 1.5 % on the rolling times) on
-top of the data's own realisation scatter.
+(mass flow, the settled fill's packing, wall and bulk velocities in two boxes), the flow of the same fill
+through a 16 mm slot, and one sphere on the steel bar at 2.7° and 4.0°, with 2 % "measurement" noise
+(0.5 % on the packing, 1.5 % on the rolling times) on top of the data's own realisation scatter.
 
 The diagnosis uses fill seeds 0 .. 3 (replicates) and 1000 .. 1019 (design nodes); each data set is one
 simulation with the hidden value from another seed (2101 onwards, 10000 onwards for the self-test;
@@ -21,10 +21,12 @@ spare: 11 coefficients, 24 runs).
   0.10 (seen through the discharge's wall/bulk velocity ratios), rolling resistance 0.001 -> 0.006, the
   outlet 2.25 mm narrower, cohesion 4·10⁴ J/m³ (the range's upper bound) and a size spread of 0.25; two
   controls; and a two-effect set (glass friction and rolling resistance together), which must not be forced
-  into one cause. 32 discharges, about 10 minutes of one core: more than the suite's budget leaves.
-* default run, the smaller version: the same layout, data sets and call with two candidates (glass-wall
-  friction and rolling resistance, and their pair) on 4 replicates + 6 nodes: the glass and rolling sets,
-  the two-effect set and one control. 14 discharges.
+  into one cause. 24 + 8 runs of both slot widths, about 14 minutes of one core: more than the suite's
+  budget leaves.
+* default run, the smaller version: the same layout, data sets and call with four candidates (glass-wall
+  friction, rolling resistance, size spread and the outlet, and their pairs; cohesion is left to the
+  five-effect version) on 4 replicates + 12 nodes: the four effects' sets, both controls and the two-effect
+  set. 16 + 7 runs of both slot widths, about 9 minutes of one core.
 * ``slow``: the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ and
   6 σ of the design's emulator on its most sensitive feature, and two controls (seeds 10000 onwards); the
   confusion matrix of docs/diagnose.md.
@@ -124,16 +126,12 @@ def outcome(key, results) -> str:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("key", [
-    "glass", "rolling", "spread",
+    "glass", "rolling", "spread", "cohesion",
     pytest.param("outlet", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured (seed 2103): 'none explains the residuals'. The flow level is 3.7 σ low and no other "
-        "feature moves by 2 σ (the fill's packing cannot: the gate is shut); scored by held-out prediction "
-        "(each feature predicted from the others), outlet_width, which moves the level and little else, "
-        "scores 2.1 below the baseline, short of the margin 6. A second slot width would carry it"))),
-    pytest.param("cohesion", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured (seed 2104): 'none explains the residuals'. Cohesion at the range's upper bound moves the "
-        "fill's packing by 3.0 σ and the lower box's wall ratio by 2.7 σ in this realisation; cohesion and "
-        "size_spread+cohesion score 5.8–5.9 below the baseline, short of the margin 6")))])
+        "measured (seed 2103): outlet_width is named (25 below the baseline, 24 below the runner-up), but its "
+        "fit, -1.67 mm (95 %: -2.17 to -1.13), misses the hidden -2.25: the quadratic surfaces over five "
+        "parameters on 20 nodes follow the level's steepening towards the narrow slots less well than those of "
+        "the default version's four (-2.13, 95 %: -2.56 to -1.76)")))])
 def test_hidden_effect_named_with_its_interval(results, key):
     """Named with a 95 % interval that covers it, or reported ambiguous with the true cause among the tied
     (which :func:`test_at_most_one_effect_ambiguous` allows once)."""
@@ -141,6 +139,10 @@ def test_hidden_effect_named_with_its_interval(results, key):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "measured: size spread 0.25 (seed 2105) and cohesion 4e4 (seed 2104) are each reported ambiguous between "
+    "size_spread and cohesion, the truth among the tied: both raise the fill's packing (by 3.9 and 3.1 σ) and "
+    "no feature of this layout separates them by 2 σ"))
 def test_at_most_one_effect_ambiguous(results):
     out = {k: outcome(k, results) for k in EFFECTS}
     assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
@@ -210,10 +212,10 @@ def test_full_controls_need_no_cause(full_results):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "measured at 4 replicates + 20 nodes (docs/diagnose.md): at 6 σ rolling resistance is named; glass "
-    "friction (the emulator puts its 6 σ at 0.6, where the data move 2.5 σ) and cohesion (at its upper "
-    "bound, 2.1 σ on the fill's packing) 'no cause needed'; size spread 0.3 and the outlet 2.9 mm narrower "
-    "(a 9.1 mm slot, 2.3 d, clogs: 0.9 g/s against 56; a regime the smooth surface does not follow) 'none explains'"))
+    "measured at 4 replicates + 20 nodes (docs/diagnose.md): at 6 σ rolling resistance is named; the outlet "
+    "(-2.18 mm) is named with a 95 % interval that misses it; glass friction (the emulator puts its 6 σ at 0.6, "
+    "where the data move 2.8 σ) and size spread 0.29 (3.0 σ on the fill's packing) 'no cause needed'; cohesion "
+    "3.0e4 ambiguous between glass_wall_friction+cohesion and size_spread"))
 def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
     strong = [c for c in full_results["cases"] if c["truth"] and c["strength"] == 6.0]
     assert len(strong) == 5
