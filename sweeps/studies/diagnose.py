@@ -164,6 +164,9 @@ def _candidates(candidates) -> list[Candidate]:
         return list(CANDIDATES.values())
     if isinstance(candidates, dict):
         return list(candidates.values())
+    unknown = [c for c in candidates if c not in CANDIDATES]
+    if unknown or not candidates:
+        raise ValueError(f"candidates: {', '.join(unknown) or 'none given'} not among {', '.join(CANDIDATES)}")
     return [CANDIDATES[c] for c in candidates]
 
 
@@ -242,7 +245,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     margin : float
         Δscore a cause must win by over the runner-up candidate.
     margin_baseline : float
-        Δscore the best candidate must win by over the baseline before any cause is named.
+        Δscore the best candidate must win by over the baseline before any cause is named, and a pair by
+        over each of its single effects.
     data_realisations : float
         How many independent realisations (fills) the data average: the realisation scatter of the data is
         σ²_noise / n; 0 when the data's uncertainties already include it.

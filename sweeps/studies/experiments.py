@@ -441,6 +441,11 @@ def _preset_outlet_mm(geom: str) -> float:
     return float(read_toml(p, ValueError, "geometry file")["outlet_width_mm"])
 
 
+def _run_geometry_file(setup: dict, geom: str) -> Path | None:
+    """The geometry file a discharge wrote into its own folder (from a geometry block), or None."""
+    return Path(geom) if isinstance(setup.get("geometry"), dict) else None
+
+
 def _geometry_text(geom: str) -> str:
     """A geometry preset name as it is, a geometry file as its text (what a fill's key holds)."""
     p = Path(geom)
@@ -526,6 +531,10 @@ def window_stats(series, t_open: float, window_s) -> dict:
     return out
 
 
+#: a checkpoint interval no run reaches: the only checkpoint written before the end is fill.npz
+FILL_ONLY_CHECKPOINT_S = 1e9
+
+
 def _run_config(run: dict, pc, mc, materials, keep_fill: bool):
     """The RunConfig of a discharge; ``keep_fill``: write ``fill.npz`` at the opening (and no other
     checkpoint), for a discharge at another width to start from."""
@@ -538,26 +547,27 @@ def _run_config(run: dict, pc, mc, materials, keep_fill: bool):
     return RunConfig(run=cfg.run, particles=pc, model=mc, materials=materials, output=cfg.output)
 
 
-#: a checkpoint interval no run reaches: the only checkpoint written before the end is fill.npz
-FILL_ONLY_CHECKPOINT_S = 1e9
-
-
-def _shared_fill(fill_key: str, run: dict, pc, mc, materials, out: Path) -> Path:
-    """The kept fill of ``fill_key`` (:mod:`sweeps.studies.fills`), made now (a fill at the nominal width,
-    no discharge) if this process has none."""
+def _shared_fill(fill_key: str, run: dict, pc, mc, materials, out: Path, geometry_file: Path | None) -> Path:
+    """The kept fill of ``fill_key`` (:mod:`sweeps.studies.fills`), made now if this process has none: the
+    run's fill over its own slot (``run``'s width), without a discharge (``geometry_file``: see
+    :func:`sweeps.studies.fills.put`)."""
     from sweeps.run import ExchangerRun
     from taichi_dem import runtime
+    from taichi_dem.errors import SimulationError
 
     kept = fills.get(fill_key)
     if kept is not None:
         return kept
-    nominal = {k: v for k, v in run.items() if k not in ("outlet_width_mm", "start_from")}
-    nominal["discharge_s"] = 0.0
-    where = out / "nominal_fill"
+    fill_only = {**run, "discharge_s": 0.0}
+    where = out / "shared_fill"
+    (where / "fill.npz").unlink(missing_ok=True)
     runtime.reset()
-    ExchangerRun(_run_config(nominal, pc, mc, materials, keep_fill=True), where).execute()
+    summary = ExchangerRun(_run_config(fill_only, pc, mc, materials, keep_fill=True), where).execute()
     runtime.reset()
-    return fills.put(fill_key, where)
+    if not (where / "fill.npz").is_file():
+        raise SimulationError(f"the fill a wider outlet starts from did not reach the opening "
+                              f"({summary['status']}: {summary.get('message') or 'no message'})")
+    return fills.put(fill_key, where, geometry_file)
 
 
 def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
@@ -627,20 +637,24 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
             # run gets (a diagnosis shares its runs between machines, workers and test processes)
             run.update(execution="serial", chunks=1)
         nominal = _preset_outlet_mm(geom)
-        width = nominal
-        if "outlet_width_mm" in setup and (size == "full" or setup.get("geometry") == "mini"):
-            width = float(setup["outlet_width_mm"])
-        width += float(setup.get("outlet_delta_mm", 0.0))
+        delta = float(setup.get("outlet_delta_mm", 0.0))
+        given = setup.get("outlet_width_mm") if size == "full" or setup.get("geometry") == "mini" else None
+        fill_width = nominal + delta  # the slot the fill is made over: the apparatus' own (with its offset)
+        width = (nominal if given is None else float(given)) + delta
         materials = _materials(setup)
-        # a geometry block is written into this run's own folder, which goes with it: no other run can
-        # start from its fill; a preset or a geometry file can be shared
-        shareable = isinstance(geom, str) and (size == "small" or not isinstance(setup.get("geometry"), dict))
-        fill_key = fills.key(_geometry_text(geom), run, pc, mc, materials)
-        if width != nominal:
+        fill_key = fills.key(_geometry_text(geom), {**run, "fill_outlet_width_mm": fill_width}, pc, mc, materials)
+        if fill_width != nominal:
+            run["outlet_width_mm"] = fill_width
+        if width > fill_width:
+            # a wider slot continues the fill made over the apparatus' own: its wedge walls open a gap at the
+            # lips (a narrower slot's would cut into the particles resting there, so it fills anew)
+            run["start_from"] = str(_shared_fill(fill_key, run, pc, mc, materials, out,
+                                                 _run_geometry_file(setup, geom)))
+        if width != fill_width:
             run["outlet_width_mm"] = width
-            if shareable:
-                run["start_from"] = str(_shared_fill(fill_key, run, pc, mc, materials, out))
-        cfg = _run_config(run, pc, mc, materials, keep_fill=shareable and "start_from" not in run)
+        keep = "start_from" not in run and width == fill_width
+        (out / "fill.npz").unlink(missing_ok=True)  # kept below only when this run wrote it
+        cfg = _run_config(run, pc, mc, materials, keep_fill=keep)
         runtime.reset()
         runner = ExchangerRun(cfg, out)
         probes = {id(q): _probe(k, q, runner.g) for k, q in enumerate(probe_reqs)}
@@ -649,8 +663,8 @@ def run_discharge(model: dict, setup: dict, size: str = "full", seed: int = 0,
             runner.add_sampler(_probe_sampler(list(probes.values()), runner.g.depth, probe_rows))
         summary = runner.execute()
         runtime.reset()
-        if (out / "fill.npz").is_file():
-            fills.put(fill_key, out)
+        if keep and (out / "fill.npz").is_file():
+            fills.put(fill_key, out, _run_geometry_file(setup, geom))
         if "window_s" in setup and summary["status"] == "ok":
             summary["steady"] = window_stats(out / "timeseries.csv", summary["discharge"]["opened_at_s"],
                                              setup["window_s"])

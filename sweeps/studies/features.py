@@ -7,10 +7,12 @@ slows the wall layer against the bulk) drowns in it. The features are a fixed li
 observables (nothing is lost; the map is invertible) that puts the common level in one feature:
 
 * per discharge setup, ``level`` = ln Q (the mass flow; without one, the mean ln v of the bulk velocities);
-  a setup that differs from an earlier one with a mass flow only in ``outlet_width_mm`` (it starts from
-  that one's fill, :mod:`sweeps.studies.fills`) gives ``width_ratio:<flow>`` = ln Q − ln Q_earlier instead:
-  the flow against the width (Beverloo's exponent and its offset k d), which an effective outlet width
-  moves and a change of the level alone does not; the two flows share a fill, and the ratio cancels it;
+  a setup that differs from an earlier one with a mass flow only in ``outlet_width_mm`` gives
+  ``width_ratio:<flow>`` = ln Q − ln Q_earlier instead: the flow against the width (Beverloo's exponent
+  and its offset k d), which an effective outlet width moves and a change of the level alone does not. A
+  slot wider than the apparatus' own continues the fill made over it (:mod:`sweeps.studies.fills`), so the
+  ratio cancels that fill's part of the level; it is counted with the earlier setup's run in the noise
+  covariance;
 * per velocity box with both layers, ``wall_ratio:<box>`` = ln v_wall − ln v_bulk (glass friction's
   signature; the level cancels); a box measured in depth bands from the glass (``y_mm``) gives
   ``wall_ratio:<box>:<band>`` = ln v_band − ln v_deepest for each band but the deepest (the bulk when
@@ -154,7 +156,7 @@ def feature_map(ms) -> FeatureMap:
     feats: list[Feature] = []
     quantities = {o.name: o.quantity for o in ms.observables}
     owner: dict[str, str] = {}
-    widths: list[tuple[dict, str]] = []  # (setup without its width, its first flow) of earlier discharges
+    widths: list[tuple[dict, str, str]] = []  # (setup without its width, its first flow, group): earlier ones
     for gi, (exp, setup) in enumerate(ms.runs()):
         group = f"{exp}{gi}"
         reqs = setup["observables"]
@@ -176,12 +178,13 @@ def feature_map(ms) -> FeatureMap:
             level = tuple((n, 1.0 / len(ref)) for n in ref)
         same_fill = _same_fill(setup, widths) if flows else None
         if same_fill is not None:
-            feats.append(Feature(f"width_ratio:{flows[0]}", ((flows[0], 1.0), (same_fill, -1.0)), "width_ratio",
-                                 group))
+            ref_flow, ref_group = same_fill
+            feats.append(Feature(f"width_ratio:{flows[0]}", ((flows[0], 1.0), (ref_flow, -1.0)), "width_ratio",
+                                 ref_group))
         elif flows or boxes:
             feats.append(Feature(f"level:{flows[0] if flows else 'velocity'}", level, "level", group))
         if flows:
-            widths.append((_without_width(setup), flows[0]))
+            widths.append((_without_width(setup), flows[0], group))
         for f in flows[1:]:
             feats.append(Feature(f"flow:{f}", ((f, 1.0), (flows[0], -1.0)), "share", group))
         for bid, layers in boxes.items():
@@ -215,12 +218,12 @@ def _without_width(setup: dict) -> dict:
     return {k: v for k, v in setup.items() if k not in ("outlet_width_mm", "observables")}
 
 
-def _same_fill(setup: dict, earlier: list[tuple[dict, str]]) -> str | None:
-    """The flow of an earlier discharge setup this one differs from only in ``outlet_width_mm``, or None."""
+def _same_fill(setup: dict, earlier: list[tuple[dict, str, str]]) -> tuple[str, str] | None:
+    """(flow, group) of an earlier discharge setup this one differs from only in ``outlet_width_mm``, or None."""
     if "outlet_width_mm" not in setup:
         return None
     mine = _without_width(setup)
-    return next((flow for other, flow in earlier if other == mine), None)
+    return next(((flow, group) for other, flow, group in earlier if other == mine), None)
 
 
 def _check_rank(fm: FeatureMap, ms) -> None:

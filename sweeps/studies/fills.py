@@ -1,11 +1,14 @@
 """Settled fills kept for the discharges of one process that start from them (``run.start_from``).
 
-A discharge at an outlet width other than the apparatus' own starts from the fill made at the apparatus'
-own width: the fill is taken with the gate shut, so the slot's width cannot change it beyond the lips,
-and a second width then costs only its discharge. Its result is the same whether the fill comes from
-the discharge at the nominal width run just before (which keeps its ``fill.npz`` here) or is made anew
-(a fill without a discharge): the key holds everything the fill depends on (geometry, particles, model,
-wall materials, the run's fill and settling settings, the seed) and nothing else.
+A discharge through a slot wider than the apparatus' own (a second width of a measurement set) starts
+from the fill made over the apparatus' own slot (:func:`sweeps.studies.experiments.run_discharge`): the
+fill is taken with the gate shut; widening the slot moves the wedge walls' lower ends outward, which opens
+a gap at the lips under the particles resting there (it never cuts into them), and the second width then
+costs only its discharge and shares the first one's realisation of the bed. Its result is the same whether
+the fill comes from the discharge over the apparatus' own slot run just before (which keeps its
+``fill.npz`` here) or is made anew (a fill without a discharge): the key holds everything the fill depends
+on (geometry, particles, model, wall materials, the slot it is made over, the run's fill and settling
+settings, the seed) and nothing else.
 
 The fills live in one temporary folder per process, removed at exit; the newest :data:`KEEP` are kept
 (a full-scale fill is a few MB).
@@ -32,9 +35,24 @@ _root: tempfile.TemporaryDirectory | None = None
 _index: OrderedDict[str, Path] = OrderedDict()
 
 
-def key(geometry, run: dict, particles, model, materials) -> str:
-    """The key of a fill: ``geometry`` (a preset name or a geometry block), the run's settings (those in
-    :data:`DISCHARGE_ONLY` left out) and the particles, model and wall materials (dataclasses)."""
+def key(geometry: str, run: dict, particles, model, materials) -> str:
+    """The key of a fill.
+
+    Parameters
+    ----------
+    geometry : str
+        A preset name, or the text of a geometry file.
+    run : dict
+        The run's ``[run]`` settings and the slot width the fill is made over; those in
+        :data:`DISCHARGE_ONLY` are left out.
+    particles, model, materials : dataclasses
+        ``ParticlesConfig``, ``ModelConfig``, ``MaterialsConfig``.
+
+    Returns
+    -------
+    str
+        20 hex digits.
+    """
     blob = {"geometry": geometry, "run": {k: v for k, v in run.items() if k not in DISCHARGE_ONLY},
             "particles": dataclasses.asdict(particles), "model": dataclasses.asdict(model),
             "materials": dataclasses.asdict(materials)}
@@ -50,16 +68,22 @@ def get(k: str) -> Path | None:
     return p
 
 
-def put(k: str, run_dir: Path) -> Path:
-    """Keep the fill of the run in ``run_dir`` (its ``fill.npz`` and ``config.toml``) under key ``k``."""
+def put(k: str, run_dir: Path, geometry_file: Path | None = None) -> Path:
+    """Keep the fill of the run in ``run_dir`` (its ``fill.npz`` and ``config.toml``) under key ``k``;
+    returns the folder it is kept in. ``geometry_file``: a geometry file that goes with the run (a geometry
+    block written into its folder), kept with it and named by the kept config instead."""
     global _root
     if _root is None:
         _root = tempfile.TemporaryDirectory(prefix="tdem_fills_")
         atexit.register(_root.cleanup)
-    dest = Path(_root.name) / k
+    run_dir, dest = Path(run_dir), Path(_root.name) / k
     dest.mkdir(exist_ok=True)
-    for name in ("fill.npz", "config.toml"):
-        shutil.copyfile(Path(run_dir) / name, dest / name)
+    shutil.copyfile(run_dir / "fill.npz", dest / "fill.npz")
+    config = (run_dir / "config.toml").read_text()
+    if geometry_file is not None:
+        shutil.copyfile(geometry_file, dest / "geometry.toml")
+        config = config.replace(f'"{geometry_file}"', f'"{dest / "geometry.toml"}"')
+    (dest / "config.toml").write_text(config)
     _index[k] = dest
     _index.move_to_end(k)
     while len(_index) > KEEP:

@@ -59,7 +59,7 @@ def _source_hash() -> str:
 
     root = Path(sweeps.__file__).parent
     files = [p for pkg in (taichi_dem, geometry) for p in sorted(Path(pkg.__file__).parent.rglob("*.py"))]
-    files += [root / "run.py", root / "sensors.py", root / "config.py", root / "studies" / "experiments.py"]
+    files += sorted(root.glob("*.py")) + [root / "studies" / "experiments.py", root / "studies" / "fills.py"]
     h = hashlib.sha256()
     for p in files:
         h.update(p.read_bytes())

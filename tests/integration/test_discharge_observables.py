@@ -44,26 +44,29 @@ def test_batch_discharge_clogs_with_a_discrete_psd(tmp_path):
     assert s["fill"]["packing_fraction_free_volume"] == pytest.approx(phi)
 
 
-def test_a_second_outlet_width_starts_from_the_fill_of_the_nominal_one(tmp_path):
-    """A discharge at another width continues the nominal width's fill (the gate shut, the slot's width
-    cannot change it); the result is the same whether that fill was kept from the nominal discharge or made
-    anew."""
-    geom = tmp_path / "slice40.toml"
-    geom.write_text("\n".join(f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
-                               for k, v in SLICE.items()) + "\n")
-    base = {"geometry": str(geom), "particles": {"diameter_mm": 4.0}, "settle_s": 0.15, "discharge_s": 0.2}
+def test_a_wider_outlet_starts_from_the_fill_of_the_apparatus_own(tmp_path):
+    """A discharge through a wider slot continues the fill made over the apparatus' own (the gate shut);
+    the result is the same whether that fill was kept from the discharge at the apparatus' own width or made
+    anew; a narrower slot fills anew (its wedge walls would cut into the particles at the lips)."""
+    base = {"geometry": SLICE, "particles": {"diameter_mm": 4.0}, "settle_s": 0.15, "discharge_s": 0.2}
     obs = [{"name": "q", "quantity": "mass_flow"}, {"name": "n", "quantity": "fill_particle_count"}]
+
+    def discharge(name, **setup):
+        out = tmp_path / name
+        res = run_discharge(MODEL, {**base, **setup, "observables": obs, "out_dir": str(out)}, size="full", seed=5)
+        return res, (out / "config.toml").read_text()
+
     fills.clear()
-    nominal = run_discharge(MODEL, {**base, "observables": obs}, size="full", seed=5)
-    wide_dir = tmp_path / "wide"
-    wide = run_discharge(MODEL, {**base, "outlet_width_mm": 20.0, "observables": obs, "out_dir": str(wide_dir)},
-                         size="full", seed=5)
-    assert "start_from" in (wide_dir / "config.toml").read_text()
+    nominal, _ = discharge("nominal")
+    wide, cfg = discharge("wide", outlet_width_mm=20.0)
+    assert "start_from" in cfg
     assert wide["n"] == nominal["n"]  # the same fill
     assert wide["q"] > 1.2 * nominal["q"] > 0, (wide, nominal)
     fills.clear()
-    again = run_discharge(MODEL, {**base, "outlet_width_mm": 20.0, "observables": obs}, size="full", seed=5)
+    again, _ = discharge("again", outlet_width_mm=20.0)
     assert again == wide
+    _, cfg = discharge("narrow", outlet_width_mm=12.0)
+    assert "start_from" not in cfg
 
 
 def test_settling_criterion_and_depth_bands(tmp_path):

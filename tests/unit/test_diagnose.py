@@ -182,6 +182,19 @@ def test_runs_are_shared_and_seeds_are_the_diagnosis_own(cache):
     assert sorted(n["seed"] for n in r["design"]["nodes"]) == list(range(4)) + list(range(1000, 1032))
 
 
+def test_a_pair_counts_only_when_it_beats_its_single_effects_by_the_baseline_margin():
+    from sweeps.studies.selection import MARGIN, MARGIN_BASELINE, decide
+
+    assert MARGIN < 5 < MARGIN_BASELINE < 7
+    base = {"score": 0.0, "consistent": True}
+    singles = [{"name": "a", "members": ["a"], "score": -20.0, "consistent": True},
+               {"name": "b", "members": ["b"], "score": -1.0, "consistent": True}]
+    for gain, named in ((5.0, "a"), (7.0, "a+b")):
+        pair = {"name": "a+b", "members": ["a", "b"], "score": -20.0 - gain, "consistent": True}
+        d = decide(singles + [pair], base)
+        assert d["status"] == "cause found" and d["name"] == named, (gain, d)
+
+
 def test_ambiguity_names_a_separating_measurement():
     # without the bar and the velocities, outlet width and cohesion both only move the flow
     d = layout()

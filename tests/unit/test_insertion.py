@@ -1,4 +1,4 @@
-"""Random sequential addition (:func:`sweeps.insertion.free_spots`) against the brute-force loop it replaces."""
+"""Random sequential addition (:func:`sweeps.insertion.free_spots`) against a brute-force pairwise loop."""
 
 import numpy as np
 import pytest
@@ -39,3 +39,10 @@ def test_points_keep_one_diameter_and_a_point_on_a_taken_one_is_refused():
     assert d.min() >= 0.002
     assert len(free_spots(got, got[:1] + 1e-4, 0.002, 1)) == 0
     assert len(free_spots(got, got[:3], 0.002, 0)) == 0
+
+
+def test_exactly_one_diameter_apart_is_free_and_a_hair_closer_is_not():
+    # 0.25 and 0.5 are exact in binary: the distance is exactly the diameter
+    existing = np.array([[0.0, 0.0, 0.0]])
+    got = free_spots(existing, [[0.25, 0.0, 0.0], [0.0, np.nextafter(0.25, 0.0), 0.0], [0.5, 0.0, 0.0]], 0.25, 10)
+    np.testing.assert_array_equal(got, [[0.25, 0.0, 0.0], [0.5, 0.0, 0.0]])
