@@ -128,10 +128,9 @@ def outcome(key, results) -> str:
 @pytest.mark.parametrize("key", [
     "glass", "rolling", "spread", "cohesion",
     pytest.param("outlet", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured (seed 2103): outlet_width is named (25 below the baseline, 24 below the runner-up), but its "
-        "fit, -1.67 mm (95 %: -2.17 to -1.13), misses the hidden -2.25: the quadratic surfaces over five "
-        "parameters on 20 nodes follow the level's steepening towards the narrow slots less well than those of "
-        "the default version's four (-2.13, 95 %: -2.56 to -1.76)")))])
+        "measured (seed 2103): 'no cause needed'. The level is 3.7 σ low and the flow against the 16 mm slot "
+        "1.7 σ off; outlet_width scores 3.3 below the baseline, short of the margin 6 (with four candidates on "
+        "12 nodes it is named: -2.08 mm, 95 %: -2.87 to -1.32)")))])
 def test_hidden_effect_named_with_its_interval(results, key):
     """Named with a 95 % interval that covers it, or reported ambiguous with the true cause among the tied
     (which :func:`test_at_most_one_effect_ambiguous` allows once)."""
@@ -139,10 +138,6 @@ def test_hidden_effect_named_with_its_interval(results, key):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: size spread 0.25 (seed 2105) and cohesion 4e4 (seed 2104) are each reported ambiguous between "
-    "size_spread and cohesion, the truth among the tied: both raise the fill's packing (by 3.9 and 3.1 σ) and "
-    "no feature of this layout separates them by 2 σ"))
 def test_at_most_one_effect_ambiguous(results):
     out = {k: outcome(k, results) for k in EFFECTS}
     assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
