@@ -31,14 +31,24 @@ def pytest_configure(config):
         runtime.set_cpu_threads(max(1, runtime.usable_cores() // _WORKERS))
 
 
-#: test files that take minutes, in the order they are handed to the workers (the longest first, so that
-#: no worker is left with one at the end while the others are idle); the other files follow in their order
-LONG_FILES = ("test_blind_diagnosis.py", "test_exchanger.py", "test_cli.py", "test_executors.py")
+#: the order the test files are handed to the workers (pyproject.toml turns off xdist's own reordering by
+#: test count): the longest first, so that no worker is left with it at the end while the other is idle;
+#: the files with ``exclusive`` tests last, so that none of them waits for the other worker's long test
+#: (the blind tests' design is one test's setup of minutes) with its own worker idle; the others between
+FIRST_FILES = ("test_blind_diagnosis.py", "test_cli.py")
+LAST_FILES = ("test_exchanger.py", "test_execution.py", "test_executors.py")
 
 
 def pytest_collection_modifyitems(config, items):
-    rank = {name: k for k, name in enumerate(LONG_FILES)}
-    items.sort(key=lambda it: rank.get(it.path.name, len(LONG_FILES)))  # stable: the rest keep their order
+    def rank(it):
+        name = it.path.name
+        if name in FIRST_FILES:
+            return FIRST_FILES.index(name)
+        if name in LAST_FILES:
+            return len(FIRST_FILES) + 1 + LAST_FILES.index(name)
+        return len(FIRST_FILES)
+
+    items.sort(key=rank)  # stable: the rest keep their order
 
 
 @contextlib.contextmanager
