@@ -7,9 +7,10 @@ the order given: the classic random sequential addition, whose outcome depends o
 part of the contract.
 
 Why a k-d tree (:class:`scipy.spatial.cKDTree`): the test against the existing particles does not depend on
-the order, so it runs for all points at once; only the points that pass it (few, once the slab is full) go
-through the sequential loop. Distances are compared exactly as ``dx² + dy² + dz² < d²`` in float64, so the
-points taken are the same bits whichever way they are found.
+the order, so it runs for all points at once; only the points that pass it go through the sequential loop,
+which tests each against the points taken before it in cells one diameter wide (never against the existing
+particles, of which a full slab holds thousands). Distances are compared as ``dx² + dy² + dz² < d²`` in
+float64, in that order, whichever way they are found.
 """
 
 from __future__ import annotations
@@ -62,19 +63,34 @@ def free_spots(existing: np.ndarray, candidates: np.ndarray, diameter: float, n:
     cand = np.asarray(candidates, float).reshape(-1, 3)
     if n <= 0 or not len(cand):
         return np.zeros((0, 3))
-    d2 = diameter * diameter
     if len(existing):
         cand = cand[_clear_of(cKDTree(existing), existing, cand, diameter)]
     if not len(cand):
         return np.zeros((0, 3))
-    among = cKDTree(cand).query_ball_point(cand, diameter * _REACH)
-    taken = np.zeros(len(cand), bool)
+    # the sequential part: each point against the points taken before it, in cells one diameter wide (a
+    # point closer than a diameter lies in one of the 27 cells around), in plain floats as the exact test
+    d2 = diameter * diameter
+    cells = np.floor_divide(cand, diameter).astype(np.int64).tolist()
+    taken: dict[tuple, list] = {}
     order: list[int] = []
-    for i, js in enumerate(among):
-        earlier = [j for j in js if j < i and taken[j]]
-        if earlier and _overlaps(cand[i], cand[earlier], d2).any():
+    for i, (p, c) in enumerate(zip(cand.tolist(), cells, strict=True)):
+        hit = False
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for q in taken.get((c[0] + dx, c[1] + dy, c[2] + dz), ()):
+                        if (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2 < d2:
+                            hit = True
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        if hit:
             continue
-        taken[i] = True
+        taken.setdefault(tuple(c), []).append(p)
         order.append(i)
         if len(order) >= n:
             break

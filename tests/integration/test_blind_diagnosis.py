@@ -45,10 +45,12 @@ from sweeps.studies.selftest import markdown, self_test, synthetic_set
 from sweeps.studies.validate import EvalCache
 
 OPTS = {"candidates": None, "replicates": 4, "design_points": 20}
-#: the default run's smaller version: four candidates (and their pairs), a quadratic over four parameters
+#: the four-effect version (``slow``): four candidates (and their pairs), a quadratic over four parameters
 #: (9 coefficients, 16 runs)
-OPTS_SMALL = {"candidates": ["glass_wall_friction", "rolling_resistance", "size_spread", "outlet_width"],
-              "replicates": 4, "design_points": 12}
+OPTS_FOUR = {"candidates": ["glass_wall_friction", "rolling_resistance", "size_spread", "outlet_width"],
+             "replicates": 4, "design_points": 12}
+#: the default run's version: two candidates (and their pair), a quadratic over two parameters
+OPTS_SMALL = {"candidates": ["glass_wall_friction", "rolling_resistance"], "replicates": 4, "design_points": 6}
 
 
 def _source_hash() -> str:
@@ -155,9 +157,44 @@ def test_design_is_shared(results):
     assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
 
 
+# ------------------------------------------------------------------------------------------ slow: four effects
+FOUR_CASES = {k: CASES[k] for k in ("glass", "rolling", "outlet", "spread", "control_a", "control_b", "pair")}
+FOUR_EFFECTS = ("glass", "rolling", "outlet", "spread")
+
+
+@pytest.fixture(scope="module")
+def four_results(blind_cache):
+    return {k: (h, t, run(case(h, s, blind_cache, OPTS_FOUR), blind_cache, OPTS_FOUR))
+            for k, (h, s, t) in FOUR_CASES.items()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", ["control_a", "control_b"])
+def test_four_control_needs_no_cause(four_results, key):
+    r = four_results[key][2]
+    assert r["cause"]["status"] == "no cause needed", summary(r)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", FOUR_EFFECTS)
+def test_four_effect_named_with_its_interval(four_results, key):
+    assert outcome(key, four_results) in ("right", "ambiguous with the truth"), summary(four_results[key][2])
+
+
+@pytest.mark.slow
+def test_four_at_most_one_effect_ambiguous(four_results):
+    out = {k: outcome(k, four_results) for k in FOUR_EFFECTS}
+    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+
+
+@pytest.mark.slow
+def test_four_two_effects_not_forced_into_one(four_results):
+    c = four_results["pair"][2]["cause"]
+    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(four_results["pair"][2])
+
+
 # ------------------------------------------------------------------------------------------ default: smaller
-SMALL_CASES = {k: CASES[k] for k in ("glass", "rolling", "outlet", "spread", "control_a", "control_b", "pair")}
-SMALL_EFFECTS = ("glass", "rolling", "outlet", "spread")
+SMALL_CASES = {k: CASES[k] for k in ("glass", "rolling", "pair", "control_a")}
 
 
 @pytest.fixture(scope="module")
@@ -166,20 +203,14 @@ def small_results(blind_cache):
             for k, (h, s, t) in SMALL_CASES.items()}
 
 
-@pytest.mark.parametrize("key", ["control_a", "control_b"])
-def test_small_control_needs_no_cause(small_results, key):
-    r = small_results[key][2]
+def test_small_control_needs_no_cause(small_results):
+    r = small_results["control_a"][2]
     assert r["cause"]["status"] == "no cause needed", summary(r)
 
 
-@pytest.mark.parametrize("key", SMALL_EFFECTS)
+@pytest.mark.parametrize("key", ["glass", "rolling"])
 def test_small_effect_named_with_its_interval(small_results, key):
-    assert outcome(key, small_results) in ("right", "ambiguous with the truth"), summary(small_results[key][2])
-
-
-def test_small_at_most_one_effect_ambiguous(small_results):
-    out = {k: outcome(k, small_results) for k in SMALL_EFFECTS}
-    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+    assert outcome(key, small_results) == "right", summary(small_results[key][2])
 
 
 def test_small_two_effects_not_forced_into_one(small_results):
