@@ -23,10 +23,13 @@ spare: 11 coefficients, 24 runs).
   controls; and a two-effect set (glass friction and rolling resistance together), which must not be forced
   into one cause. 24 + 8 runs of both slot widths, about 14 minutes of one core: more than the suite's
   budget leaves.
-* default run, the smaller version: the same layout, data sets and call with four candidates (glass-wall
+* ``slow``, the four-effect version: the same layout, data sets and call with four candidates (glass-wall
   friction, rolling resistance, size spread and the outlet, and their pairs; cohesion is left to the
   five-effect version) on 4 replicates + 12 nodes: the four effects' sets, both controls and the two-effect
   set. 16 + 7 runs of both slot widths, about 9 minutes of one core.
+* default run, the smaller version: two candidates (glass-wall friction and rolling resistance, and their
+  pair) on 4 replicates + 6 nodes: the glass and rolling sets, the two-effect set and one control. 10 + 4
+  runs of both slot widths.
 * ``slow``: the self-test (:mod:`sweeps.studies.selftest`): each of the five candidates hidden at 3 σ and
   6 σ of the design's emulator on its most sensitive feature, and two controls (seeds 10000 onwards); the
   confusion matrix of docs/diagnose.md.
