@@ -32,23 +32,14 @@ def pytest_configure(config):
 
 
 #: the order the test files are handed to the workers (pyproject.toml turns off xdist's own reordering by
-#: test count): the longest first, so that no worker is left with it at the end while the other is idle;
-#: the files with ``exclusive`` tests last, so that none of them waits for the other worker's long test
-#: (the blind tests' design is one test's setup of minutes) with its own worker idle; the others between
-FIRST_FILES = ("test_blind_diagnosis.py", "test_cli.py")
-LAST_FILES = ("test_exchanger.py", "test_execution.py", "test_executors.py")
+#: test count): the blind tests first (their design is one test's setup of minutes), then the CLI tests,
+#: which take the other worker about as long, then the files with ``exclusive`` tests, which then wait only
+#: for short tests of the other worker (not for that setup), then the rest, which pack both workers to the end
+ORDER = ("test_blind_diagnosis.py", "test_cli.py", "test_execution.py", "test_executors.py", "test_exchanger.py")
 
 
 def pytest_collection_modifyitems(config, items):
-    def rank(it):
-        name = it.path.name
-        if name in FIRST_FILES:
-            return FIRST_FILES.index(name)
-        if name in LAST_FILES:
-            return len(FIRST_FILES) + 1 + LAST_FILES.index(name)
-        return len(FIRST_FILES)
-
-    items.sort(key=rank)  # stable: the rest keep their order
+    items.sort(key=lambda it: ORDER.index(it.path.name) if it.path.name in ORDER else len(ORDER))  # stable
 
 
 @contextlib.contextmanager
