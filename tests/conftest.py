@@ -31,15 +31,14 @@ def pytest_configure(config):
         runtime.set_cpu_threads(max(1, runtime.usable_cores() // _WORKERS))
 
 
-#: the order the test files are handed to the workers (pyproject.toml turns off xdist's own reordering by
-#: test count): the blind tests first (their design is one test's setup of minutes), then the CLI tests,
-#: which take the other worker about as long, then the files with ``exclusive`` tests, which then wait only
-#: for short tests of the other worker (not for that setup), then the rest, which pack both workers to the end
-ORDER = ("test_blind_diagnosis.py", "test_cli.py", "test_execution.py", "test_executors.py", "test_exchanger.py")
+#: test files that take minutes, in the order they are handed to the workers (the longest first, so that
+#: no worker is left with one at the end while the others are idle); the other files follow in their order
+LONG_FILES = ("test_blind_diagnosis.py", "test_exchanger.py", "test_cli.py", "test_executors.py")
 
 
 def pytest_collection_modifyitems(config, items):
-    items.sort(key=lambda it: ORDER.index(it.path.name) if it.path.name in ORDER else len(ORDER))  # stable
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(LONG_FILES)))  # stable: the rest keep their order
 
 
 @contextlib.contextmanager
