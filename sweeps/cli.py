@@ -420,12 +420,14 @@ def diagnose(data: Annotated[str | None, typer.Argument(help="Measurement set (n
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     from sweeps.executors import make_executor
     from sweeps.studies.commands import cmd_diagnose, cmd_selftest
-    from sweeps.studies.diagnose import CANDIDATES
+    from sweeps.studies.diagnose import check_candidates
 
     names = _names(candidates)
-    unknown = [c for c in names or () if c not in CANDIDATES]
-    if unknown or names == []:
-        _fail(f"--candidates: {', '.join(unknown) or 'none given'} not among {', '.join(CANDIDATES)}")
+    try:
+        if names is not None:
+            check_candidates(names)
+    except ValueError as e:
+        _fail(f"--{e}")
     if self_test:
         _data_command(cmd_selftest, out or _default_out("selftest"), size=size, candidates=names,
                       seed=seed or 0, cache=cache, replicates=replicates, design_points=design_points,

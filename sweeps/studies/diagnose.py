@@ -164,10 +164,15 @@ def _candidates(candidates) -> list[Candidate]:
         return list(CANDIDATES.values())
     if isinstance(candidates, dict):
         return list(candidates.values())
-    unknown = [c for c in candidates if c not in CANDIDATES]
-    if unknown or not candidates:
-        raise ValueError(f"candidates: {', '.join(unknown) or 'none given'} not among {', '.join(CANDIDATES)}")
+    check_candidates(candidates)
     return [CANDIDATES[c] for c in candidates]
+
+
+def check_candidates(names) -> None:
+    """Raise ValueError unless ``names`` is a non-empty list of names of :data:`CANDIDATES`."""
+    unknown = [c for c in names if c not in CANDIDATES]
+    if unknown or not names:
+        raise ValueError(f"candidates: {', '.join(unknown) or 'none given'} not among {', '.join(CANDIDATES)}")
 
 
 @dataclass

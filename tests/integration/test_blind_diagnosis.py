@@ -129,6 +129,21 @@ def outcome(key, results) -> str:
     return f"{c['status']}: {c['name']}"
 
 
+def ambiguous_at_most_once(results, effects):
+    out = {k: outcome(k, results) for k in effects}
+    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+
+
+def not_forced_into_one(results):
+    c = results["pair"][2]["cause"]
+    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(results["pair"][2])
+
+
+def design_is_shared(results):
+    runs = [r["runs"] for _, _, r in results.values()]
+    assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("key", [
     "glass", "rolling", "spread", "cohesion",
@@ -144,20 +159,17 @@ def test_hidden_effect_named_with_its_interval(results, key):
 
 @pytest.mark.slow
 def test_at_most_one_effect_ambiguous(results):
-    out = {k: outcome(k, results) for k in EFFECTS}
-    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+    ambiguous_at_most_once(results, EFFECTS)
 
 
 @pytest.mark.slow
 def test_two_effects_not_forced_into_one(results):
-    c = results["pair"][2]["cause"]
-    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(results["pair"][2])
+    not_forced_into_one(results)
 
 
 @pytest.mark.slow
 def test_design_is_shared(results):
-    runs = [r["runs"] for _, _, r in results.values()]
-    assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
+    design_is_shared(results)
 
 
 # ------------------------------------------------------------------------------------------ slow: four effects
@@ -186,14 +198,12 @@ def test_four_effect_named_with_its_interval(four_results, key):
 
 @pytest.mark.slow
 def test_four_at_most_one_effect_ambiguous(four_results):
-    out = {k: outcome(k, four_results) for k in FOUR_EFFECTS}
-    assert sum(v == "ambiguous with the truth" for v in out.values()) <= 1, out
+    ambiguous_at_most_once(four_results, FOUR_EFFECTS)
 
 
 @pytest.mark.slow
 def test_four_two_effects_not_forced_into_one(four_results):
-    c = four_results["pair"][2]["cause"]
-    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(four_results["pair"][2])
+    not_forced_into_one(four_results)
 
 
 # ------------------------------------------------------------------------------------------ default: smaller
@@ -217,13 +227,11 @@ def test_small_effect_named_with_its_interval(small_results, key):
 
 
 def test_small_two_effects_not_forced_into_one(small_results):
-    c = small_results["pair"][2]["cause"]
-    assert not (c["status"] == "cause found" and "+" not in c["name"]), summary(small_results["pair"][2])
+    not_forced_into_one(small_results)
 
 
 def test_small_design_is_shared(small_results):
-    runs = [r["runs"] for _, _, r in small_results.values()]
-    assert all(n == 0 for n in runs[1:]), runs  # the later sets only read the design from the cache
+    design_is_shared(small_results)
 
 
 # ------------------------------------------------------------------------------------------ slow: self-test
