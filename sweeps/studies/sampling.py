@@ -221,11 +221,11 @@ def run_design(ms, model: dict | None, design: Design, size: str, cache: EvalCac
                  "seed": int(design.seeds[i]), "known": cache.data, "runs_root": root, "experiments": experiments})
             for i in range(design.n)]
     names = [o.name for o in ms.observables]
-    nodes = []
-    for oc in run_jobs(jobs, executor, title="design"):
+
+    def keep(i, oc):
+        # as each node finishes, not after the last: an interrupted design keeps (and a rerun skips) its runs
         if oc.ok:
             cache.merge(oc.value["new"])
-            nodes.append(oc.value["node"])
-        else:
-            nodes.append({"values": {n: math.nan for n in names}, "failed": names, "jammed": False})
-    return nodes
+
+    return [oc.value["node"] if oc.ok else {"values": {n: math.nan for n in names}, "failed": names, "jammed": False}
+            for oc in run_jobs(jobs, executor, title="design", on_done=keep)]

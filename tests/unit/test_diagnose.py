@@ -282,3 +282,31 @@ def test_design_through_an_executor_equals_the_design_run_here():
 
 def _raise(model, setup, size="full", seed=0):
     raise RuntimeError("the experiment failed")
+
+
+def test_an_interrupted_design_keeps_the_nodes_it_finished(tmp_path):
+    # Ctrl-C in the third node of a design run through an executor: the first two nodes' evaluations are in the
+    # cache's file, so a rerun makes only the runs that were missing
+    from sweeps.executors import Serial
+    from sweeps.studies import sampling
+
+    ms = as_set(synthetic({"all.rolling_friction": 0.006}, 971))
+    des = sampling.make_design(("all.rolling_friction",), {}, 2, 2)
+    calls = {"n": 0}
+
+    def interrupted(model, setup, size="full", seed=0):
+        if seed == int(des.seeds[2]):
+            raise KeyboardInterrupt
+        calls["n"] += 1
+        return fake_discharge(model, setup, size, seed)
+
+    with pytest.raises(KeyboardInterrupt):
+        sampling.run_design(ms, {}, des, "full", EvalCache(tmp_path), {**FAKE, "discharge": interrupted},
+                            executor=Serial())
+    kept = EvalCache(tmp_path)
+    n_kept = len(kept.data)
+    assert n_kept > 0 and calls["n"] > 0
+    nodes = sampling.run_design(ms, {}, des, "full", kept, FAKE, executor=Serial())
+    full = EvalCache({})
+    assert nodes == sampling.run_design(ms, {}, des, "full", full, FAKE, executor=Serial())
+    assert kept.misses == full.misses - n_kept  # the rerun made only the runs that were missing
