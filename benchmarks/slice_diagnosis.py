@@ -5,7 +5,8 @@ size ``full`` (0.6 s settling, 1.0 s discharge, E × 1e-4, the defaults), observ
 would: the mass flow and the downward velocities in the glass-wall layer and in the bulk of the four areas
 a-d. The data are one simulation from fill seed ``--data-seed`` with ``--hidden`` on, plus the blind
 layout's measurement noise (:data:`sweeps.studies.blindset.REL_SIGMA`); the diagnosis is the default
-call (all five candidates and their pairs, 4 replicates + 20 design nodes), with ``--jobs`` workers.
+call (all five candidates and their pairs, 4 replicates + 20 design nodes; ``--candidates`` and
+``--design-points`` narrow it), with ``--jobs`` workers.
 
 Run::
 
@@ -25,7 +26,7 @@ from pathlib import Path
 
 from sweeps.executors import make_executor
 from sweeps.studies import blindset
-from sweeps.studies.diagnose import diagnose
+from sweeps.studies.diagnose import check_candidates, diagnose
 from sweeps.studies.selftest import synthetic_set
 from sweeps.studies.validate import EvalCache
 
@@ -65,16 +66,24 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", required=True)
     ap.add_argument("--data-seed", type=int, default=2001)
     ap.add_argument("--hidden", default='{"particle_glass.friction": 0.10}', help="JSON: parameter -> value")
+    ap.add_argument("--candidates", default=None,
+                    help="comma-separated candidate names (default: all five, as diagnose's default call)")
+    ap.add_argument("--design-points", type=int, default=20, help="design nodes besides the 4 replicates")
     a = ap.parse_args(argv)
     cache, hidden = EvalCache(Path(a.cache)), json.loads(a.hidden)
+    candidates = a.candidates.split(",") if a.candidates else None
+    if candidates:
+        check_candidates(candidates)
     t0 = time.perf_counter()
     data = synthetic_set(layout(), {}, hidden, "full", a.data_seed, cache, blindset.REL_SIGMA,
                          name=f"slice_{a.data_seed}")
     t_data = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r = diagnose(data, {}, size="full", seed=0, cache=cache, executor=make_executor(a.jobs))
+    r = diagnose(data, {}, size="full", seed=0, cache=cache, candidates=candidates,
+                 design_points=a.design_points, executor=make_executor(a.jobs))
     t_diag = time.perf_counter() - t0
-    res = {"hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs, "data_wall_s": round(t_data, 1),
+    res = {"hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs, "candidates_tried": a.candidates or "all",
+           "design_points": a.design_points, "data_wall_s": round(t_data, 1),
            "diagnosis_wall_s": round(t_diag, 1), "diagnosis_runs": r["runs"], "cause": r["cause"],
            "candidates": [{k: c[k] for k in ("name", "score", "consistent") if k in c} for c in r["candidates"]],
            "features": {k: {kk: v[kk] for kk in ("z_baseline",) if kk in v} for k, v in r["features"].items()},
