@@ -1,16 +1,19 @@
-"""One diagnosis on a 20 mm-deep slice of the seed rig at a 12 mm slot, timed from an empty cache.
+"""The wall time of one diagnosis from an empty cache, on the mini rig or on a 20 mm-deep slice of the seed rig.
 
-The set: the slice (the seed rig's x/z layout and tubes, 20 mm deep, glass front, steel back, a 12 mm slot),
-size ``full`` (0.6 s settling, 1.0 s discharge, E × 1e-4, the defaults), observed as a user of this rig
-would: the mass flow and the downward velocities in the glass-wall layer and in the bulk of the four areas
-a-d. The data are one simulation from fill seed ``--data-seed`` with ``--hidden`` on, plus the blind
-layout's measurement noise (:data:`sweeps.studies.blindset.REL_SIGMA`); the diagnosis is the default
-call (all five candidates and their pairs, 4 replicates + 20 design nodes; ``--candidates`` and
-``--design-points`` narrow it), with ``--jobs`` workers.
+``--rig slice``: the slice (the seed rig's x/z layout and tubes, 20 mm deep, glass front, steel back, a 12 mm
+slot), size ``full`` (0.6 s settling, 1.0 s discharge, E × 1e-4, the defaults), observed as a user of this
+rig would: the mass flow and the downward velocities in the glass-wall layer and in the bulk of the four
+areas a-d. ``--rig mini``: the blind tests' layout and model (:mod:`sweeps.studies.blindset`: the mini rig's
+discharge through the 12 and 16 mm slots and the rolling times, E × 1e-5), size ``small``.
+
+The data are one simulation from fill seed ``--data-seed`` with ``--hidden`` on, plus the blind layout's
+measurement noise (:data:`sweeps.studies.blindset.REL_SIGMA`); the diagnosis is the default call (all five
+candidates and their pairs, 4 replicates + 20 design nodes; ``--candidates`` and ``--design-points`` narrow
+it), with ``--jobs`` workers.
 
 Run::
 
-    python benchmarks/slice_diagnosis.py --jobs 2 --cache runs/slice_cache \
+    python benchmarks/diagnosis_wall_time.py --rig slice --jobs 2 --cache runs/slice_cache \
         --out benchmarks/results/slice_diagnosis.json
 
 The wall time of the data run and of the diagnosis are written apart; the diagnosis' runs are its own
@@ -47,8 +50,8 @@ def slice_geometry(depth_mm: float = 20.0, outlet_mm: float = 12.0) -> dict:
 DISCHARGE_S = 1.0
 
 
-def layout(depth_mm: float = 20.0) -> dict:
-    """The set's layout (placeholder values): mass flow and wall/bulk velocities in areas a-d."""
+def slice_layout(depth_mm: float = 20.0) -> dict:
+    """The slice set's layout (placeholder values): mass flow and wall/bulk velocities in areas a-d."""
     obs = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
             "setup": {"discharge_s": DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}]
     obs += [{"name": f"v_{a}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
@@ -61,6 +64,7 @@ def layout(depth_mm: float = 20.0) -> dict:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rig", choices=("slice", "mini"), default="slice")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--cache", required=True)
     ap.add_argument("--out", required=True)
@@ -75,15 +79,17 @@ def main(argv=None) -> dict:
     if candidates:
         check_candidates(candidates)
     t0 = time.perf_counter()
-    data = synthetic_set(layout(), {}, hidden, "full", a.data_seed, cache, blindset.REL_SIGMA,
-                         name=f"slice_{a.data_seed}")
+    lay, model, size = ((slice_layout(), {}, "full") if a.rig == "slice"
+                        else (blindset.layout(), blindset.MODEL, "small"))
+    data = synthetic_set(lay, model, hidden, size, a.data_seed, cache, blindset.REL_SIGMA,
+                         name=f"{a.rig}_{a.data_seed}")
     t_data = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r = diagnose(data, {}, size="full", seed=0, cache=cache, candidates=candidates,
+    r = diagnose(data, model, size=size, seed=0, cache=cache, candidates=candidates,
                  design_points=a.design_points, executor=make_executor(a.jobs))
     t_diag = time.perf_counter() - t0
-    res = {"hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs, "candidates_tried": a.candidates or "all",
-           "design_points": a.design_points, "data_wall_s": round(t_data, 1),
+    res = {"rig": a.rig, "hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs,
+           "candidates_tried": a.candidates or "all", "design_points": a.design_points, "data_wall_s": round(t_data, 1),
            "diagnosis_wall_s": round(t_diag, 1), "diagnosis_runs": r["runs"], "cause": r["cause"],
            "candidates": [{k: c[k] for k in ("name", "score", "consistent") if k in c} for c in r["candidates"]],
            "features": {k: {kk: v[kk] for kk in ("z_baseline",) if kk in v} for k, v in r["features"].items()},
