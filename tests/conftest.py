@@ -6,8 +6,10 @@ loaded from Taichi's offline cache instead of being compiled again for each new 
 The suite runs in pytest-xdist workers, one per core (``-n auto`` in pyproject.toml; ``-p no:xdist`` or
 ``-n 0`` runs it in one process). Much of a test's time is Taichi's single-threaded kernel front end,
 so the workers, one CPU thread each, share the cores better than one process with a thread per core.
-A test marked ``exclusive`` needs the machine to itself (the spin-barrier probe of
-``execution="threads"``, process pools of its own): it takes a lock that every other test shares, so it
+A test marked ``all_threads`` runs on as many CPU threads as the machine has cores (a claim about several
+threads: the force sums of two threads, their bit-identity), beside the other workers' tests. A test
+marked ``exclusive`` needs the cores free as well (the spin-barrier probe of ``execution="threads"``
+refuses to run when its workers cannot run at once): it takes a lock that every other test shares, so it
 waits for the tests running in the other workers and they wait for it, and it gets every core.
 """
 
@@ -25,6 +27,7 @@ _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "exclusive: runs with no other test at the same time, on every core")
+    config.addinivalue_line("markers", "all_threads: runs on a CPU thread per core, beside the other tests")
     if WORKER is not None:
         from taichi_dem import runtime
 
@@ -68,8 +71,9 @@ def _machine_lock(exclusive: bool):
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     exclusive = item.get_closest_marker("exclusive") is not None
+    threads = exclusive or item.get_closest_marker("all_threads") is not None
     with _machine_lock(exclusive):
-        if not (exclusive and WORKER is not None):
+        if not (threads and WORKER is not None):
             return (yield)
         from taichi_dem import runtime
 

@@ -66,7 +66,9 @@ def test_sweep_outlet_flow_grows_with_width_and_resumes(tmp_path):
 
 def test_sweep_tubes(tmp_path):
     out = tmp_path / "tubes"
-    res = invoke("sweep", "tubes", "--arrangement", "mini,mini_no_tubes", "--out", out, *SHORT)
+    # the rows and their status are the claim, not a steady flow: a short discharge is enough
+    res = invoke("sweep", "tubes", "--arrangement", "mini,mini_no_tubes", "--out", out,
+                 "--settle", "0.15", "--duration", "0.05", "--quiet")
     assert res.exit_code == 0, res.output
     with (out / "sweep.csv").open() as fh:
         rows = list(csv.DictReader(fh))

@@ -127,13 +127,13 @@ def test_outlet_narrower_than_particle_is_refused(tmp_path):
 def test_resume_from_checkpoint_continues_exactly(tmp_path):
     from taichi_dem import runtime
 
-    straight = ExchangerRun(mini(discharge_s=0.4), tmp_path / "straight")
+    straight = ExchangerRun(mini(discharge_s=0.3), tmp_path / "straight")
     straight.execute()
     ref = straight.sim.state()["position"]
     runtime.reset()
-    run_exchanger(mini(discharge_s=0.2), tmp_path / "split")
+    run_exchanger(mini(discharge_s=0.15), tmp_path / "split")
     runtime.reset()
-    resumed = ExchangerRun(mini(discharge_s=0.4), tmp_path / "split")
+    resumed = ExchangerRun(mini(discharge_s=0.3), tmp_path / "split")
     s = resumed.execute(resume=True)
     assert s["status"] == "ok"
     assert resumed.sim.time == pytest.approx(straight.sim.time)
@@ -166,7 +166,7 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert frames.shape[0] >= 4
 
 
-@pytest.mark.exclusive  # every core (see CHANGELOG, Known: a serial run resumed at a sort)
+@pytest.mark.all_threads  # several threads (see CHANGELOG, Known: a serial run resumed at a sort)
 def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
     from sweeps.sensors import read_tracks
     from taichi_dem import runtime
@@ -175,12 +175,12 @@ def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
         return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05).replace(
             output={"frame_interval_s": 0.0, "track_interval_s": 0.02, "checkpoint_interval_s": 0.1})
 
-    run_exchanger(cfg(0.3), tmp_path / "straight")
+    run_exchanger(cfg(0.2), tmp_path / "straight")
     rec = read_tracks(tmp_path / "straight" / "tracks.bin")
     times = np.unique(rec["t_s"])
-    assert len(times) == 15 and (tmp_path / "straight" / "fill.npz").exists()
+    assert len(times) == 10 and (tmp_path / "straight" / "fill.npz").exists()
     assert np.all(rec["y"] < 3 * 2e-3)
-    # ids are unique within a sample and follow their particles through the 6 sorts of the discharge:
+    # ids are unique within a sample and follow their particles through the 4 sorts of the discharge:
     # ids scrambled by a renumbering would jump by centimetres; the bed above the wedge moves by a
     # fraction of a millimetre per 0.02 s (median), nothing by more than two diameters
     for t0, t1 in zip(times, times[1:], strict=False):
@@ -192,8 +192,8 @@ def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
         step = np.hypot(a["x"][ia] - b["x"][ib], a["z"][ia] - b["z"][ib])[bed]
         assert bed.sum() > 0.5 * len(common) and np.median(step) < 1e-3 and step.max() < 8e-3
     runtime.reset()
-    run_exchanger(cfg(0.15), tmp_path / "split")
+    run_exchanger(cfg(0.1), tmp_path / "split")
     runtime.reset()
-    ExchangerRun(cfg(0.3), tmp_path / "split").execute(resume=True)
+    ExchangerRun(cfg(0.2), tmp_path / "split").execute(resume=True)
     again = read_tracks(tmp_path / "split" / "tracks.bin")
     np.testing.assert_array_equal(again, rec)

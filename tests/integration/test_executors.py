@@ -18,9 +18,6 @@ from sweeps.design import outlet_cases, run_cases
 from sweeps.executors import Job, Pool, Serial, run_jobs
 from sweeps.store import RunStore
 
-# process pools and Dask clusters of their own: the whole machine, no other test beside them
-pytestmark = pytest.mark.exclusive
-
 WIDTHS = [9.0, 10.0, 12.0]
 RIG = """name = "tiny"
 description = "test rig: 40 x 12 x 70 mm, no tubes"

@@ -78,9 +78,10 @@ def pour_retrying(mode: str):
 IN_CI = os.environ.get("CI", "").lower() == "true"
 
 
-@pytest.mark.exclusive  # every core: the modes' bit-identity is a claim about several threads
-@pytest.mark.parametrize("mode", ["parallel", pytest.param("threads", marks=pytest.mark.skipif(
-    not TWO_CORES and not IN_CI, reason="threads needs two CPU workers"))])
+# the modes' bit-identity is a claim about several threads; "threads" also needs the cores free (its probe)
+@pytest.mark.parametrize("mode", [pytest.param("parallel", marks=pytest.mark.all_threads),
+                                  pytest.param("threads", marks=[pytest.mark.exclusive, pytest.mark.skipif(
+                                      not TWO_CORES and not IN_CI, reason="threads needs two CPU workers")])])
 def test_modes_agree_bit_for_bit(mode, serial_run):
     if mode == "threads":
         assert TWO_CORES, "CI=true: the threads bit-identity test needs two cores, this machine has one"
@@ -115,7 +116,7 @@ def test_parallel_step_that_outruns_the_skin_stops_with_a_message():
     reset()
 
 
-@pytest.mark.exclusive
+@pytest.mark.all_threads  # several threads adding to one accumulator
 def test_atomic_accumulation_agrees_with_chunks():
     # the GPU's scheme (one accumulator, atomic adds), run on the CPU: the same physics, summed in
     # another order, so equal to rounding (f64, 600 steps of a pour with wall contacts)

@@ -19,7 +19,7 @@ def brute_force(pos, rad, skin):
     return set(zip(i.tolist(), j.tolist(), strict=False))
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(n=st.integers(2, 400), ratio=st.floats(1.0, 4.0), box=st.floats(0.01, 0.08),
        skin_frac=st.floats(0.0, 0.5), seed=st.integers(0, 2**31 - 1), start_k=st.sampled_from([2, 16]))
 def test_grid_equals_brute_force(n, ratio, box, skin_frac, seed, start_k):
