@@ -4,7 +4,8 @@
 slot), size ``full`` (0.6 s settling, 1.0 s discharge, E × 1e-4, the defaults), observed as a user of this
 rig would: the mass flow and the downward velocities in the glass-wall layer and in the bulk of the four
 areas a-d. ``--rig mini``: the blind tests' layout and model (:mod:`sweeps.studies.blindset`: the mini rig's
-discharge through the 12 and 16 mm slots and the rolling times, E × 1e-5), size ``small``.
+discharge through the 12 and 16 mm slots, the fill's packing, wall and bulk velocities in two boxes, and the
+rolling times; E × 1e-5), size ``small``.
 
 The data are one simulation from fill seed ``--data-seed`` with ``--hidden`` on, plus the blind layout's
 measurement noise (:data:`sweeps.studies.blindset.REL_SIGMA`); the diagnosis is the default call (all five
@@ -13,8 +14,11 @@ it), with ``--jobs`` workers.
 
 Run::
 
-    python benchmarks/diagnosis_wall_time.py --rig slice --jobs 2 --cache runs/slice_cache \
-        --out benchmarks/results/slice_diagnosis.json
+    python benchmarks/diagnosis_wall_time.py --rig mini --jobs 2 --cache DIR --out mini_diagnosis.json
+    python benchmarks/diagnosis_wall_time.py --rig slice --jobs 1 --candidates \
+        glass_wall_friction,rolling_resistance --design-points 6 --cache DIR --out slice_diagnosis.json
+
+(the commands of docs/diagnose.md's figures; the slice's default call, 24 runs, takes over an hour)
 
 The wall time of the data run and of the diagnosis are written apart; the diagnosis' runs are its own
 (a cache that already holds them gives the analysis time only, and the result says how many it ran).
@@ -75,7 +79,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--design-points", type=int, default=20, help="design nodes besides the 4 replicates")
     a = ap.parse_args(argv)
     cache, hidden = EvalCache(Path(a.cache)), json.loads(a.hidden)
-    candidates = a.candidates.split(",") if a.candidates else None
+    candidates = [t.strip() for t in a.candidates.split(",") if t.strip()] if a.candidates else None
     if candidates:
         check_candidates(candidates)
     t0 = time.perf_counter()

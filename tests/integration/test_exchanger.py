@@ -172,7 +172,8 @@ def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
     from taichi_dem import runtime
 
     def cfg(discharge_s):
-        return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05).replace(
+        # parallel, not auto: beside the other workers' tests auto could pick the spin-barrier mode
+        return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05, execution="parallel").replace(
             output={"frame_interval_s": 0.0, "track_interval_s": 0.02, "checkpoint_interval_s": 0.1})
 
     run_exchanger(cfg(0.2), tmp_path / "straight")
