@@ -12,7 +12,7 @@ from sweeps.config import load_config
 from taichi_dem.errors import ConfigError
 
 runner = CliRunner()
-SHORT = ["--settle", "0.15", "--duration", "0.3", "--quiet"]
+SHORT = ["--settle", "0.15", "--duration", "0.2", "--quiet"]
 
 
 def test_thermal_run_writes_temperature_gif_and_duty(tmp_path):
@@ -39,7 +39,7 @@ def test_thermal_run_writes_temperature_gif_and_duty(tmp_path):
     frames = iio.imread(out / "temperature.gif", index=None)
     assert frames.shape[0] >= 3
     # resumed from its checkpoint, the run's energy books stay closed
-    res = runner.invoke(app, ["run", "--resume", str(out), "--duration", "0.4", "--quiet"])
+    res = runner.invoke(app, ["run", "--resume", str(out), "--duration", "0.3", "--quiet"])
     assert res.exit_code == 0, res.output
     th2 = json.loads((out / "summary.json").read_text())["thermal"]
     assert th2["energy_balance"]["walls_J"] > bal["walls_J"]

@@ -166,14 +166,13 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert frames.shape[0] >= 4
 
 
-@pytest.mark.all_threads  # several threads (see CHANGELOG, Known: a serial run resumed at a sort)
+@pytest.mark.exclusive  # every core (see CHANGELOG, Known: a serial run resumed at a sort)
 def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
     from sweeps.sensors import read_tracks
     from taichi_dem import runtime
 
     def cfg(discharge_s):
-        # parallel, not auto: beside the other workers' tests auto could pick the spin-barrier mode
-        return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05, execution="parallel").replace(
+        return mini(settle_s=0.15, discharge_s=discharge_s, sort_interval_s=0.05).replace(
             output={"frame_interval_s": 0.0, "track_interval_s": 0.02, "checkpoint_interval_s": 0.1})
 
     run_exchanger(cfg(0.2), tmp_path / "straight")
