@@ -35,11 +35,8 @@ def pytest_configure(config):
 
 
 #: test files that take minutes, in the order they are handed to the workers (the longest first, so that
-#: no worker is left with one at the end while the others are idle); the other files follow in their order.
-#: xdist hands a worker its next file when the current one has two tests left; test_exchanger.py, with an
-#: exclusive test, starts after test_cli.py, so that the exclusive test does not wait beside the blind
-#: design's setup (minutes, in the other worker)
-LONG_FILES = ("test_blind_diagnosis.py", "test_cli.py", "test_exchanger.py", "test_executors.py")
+#: no worker is left with one at the end while the others are idle); the other files follow in their order
+LONG_FILES = ("test_blind_diagnosis.py", "test_exchanger.py", "test_cli.py", "test_executors.py")
 
 
 def pytest_collection_modifyitems(config, items):
