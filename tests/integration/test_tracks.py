@@ -19,8 +19,8 @@ def test_tracks_keep_ids_through_sorts_and_resume(tmp_path):
 
     def cfg(discharge_s):
         run = {"geometry": "mini", "settle_s": 0.15, "discharge_s": discharge_s, "sort_interval_s": 0.05}
-        return load_config(overrides={"run": run, "output": {"frame_interval_s": 0.0}}).replace(
-            output={"frame_interval_s": 0.0, "track_interval_s": 0.02, "checkpoint_interval_s": 0.1})
+        return load_config(overrides={"run": run, "output": {"frame_interval_s": 0.0, "track_interval_s": 0.02,
+                                                             "checkpoint_interval_s": 0.1}})
 
     run_exchanger(cfg(0.2), tmp_path / "straight")
     rec = read_tracks(tmp_path / "straight" / "tracks.bin")
