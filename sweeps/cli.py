@@ -165,7 +165,11 @@ def view(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annot
          height_px: Annotated[int, typer.Option("--height-px", min=120, help="Height of the views [px].")] = 480,
          screenshot: Annotated[Path | None, typer.Option("--screenshot", help="Write the last frame here (PNG).")
                                ] = None,
-         hold: Annotated[bool, typer.Option("--hold/--no-hold", help="Keep the window open after the run.")] = True):
+         hold: Annotated[bool, typer.Option("--hold/--no-hold", help="Keep the window open after the run.")] = True,
+         draw_budget: Annotated[float | None, typer.Option(
+             "--draw-budget", min=0.01, max=1.0, help="Share of the wall time drawing may take (default 0.1; "
+                                                      "keys are read at each frame, 1 draws at up to 30 frames/s)."
+         )] = None):
     """The run of `tdem run` (same config, same outputs), drawn live in a window; keys: space pause,
     n step, c colour, g gate, s screenshot, Esc quit (outputs kept, resumable)."""
     from sweeps.view import display_problem, view_run
@@ -179,7 +183,7 @@ def view(config: ConfigOpt = None, geometry: GeomOpt = None, outlet_width: Annot
 
     def runner(cfg, out, progress, resume):
         s = view_run(cfg, out, progress=progress, resume=resume, height_px=height_px, color_by=color,
-                     screenshot=screenshot, hold=hold)
+                     screenshot=screenshot, hold=hold, draw_budget=draw_budget)
         v = s.get("view", {})
         typer.echo(f"real-time factor {s['real_time_factor']} wall s per simulated s; the window drew "
                    f"{v.get('frames', 0)} frames in {v.get('draw_s', 0):.1f} s "

@@ -7,9 +7,11 @@ positions, radii, active flags and the colouring field (tag or velocity). Above 
 views: simulated time, particle count, mass flow and the real-time factor.
 
 The view is a watcher of :class:`sweeps.run.ExchangerRun` and draws between its steps. The frame
-rate adapts so that drawing costs at most :data:`DRAW_BUDGET` of the run's wall time: after a frame
-that took ``d`` seconds the next one waits ``d (1 − b) / b`` seconds of computing (and at least
-``1 / MAX_FPS``). What drawing cost is written to ``summary.json`` (``view``).
+rate adapts so that drawing costs at most a share ``b`` of the run's wall time (``draw_budget``,
+:data:`DRAW_BUDGET` by default): after a frame that took ``d`` seconds the next one waits
+``d (1 − b) / b`` seconds of computing (and at least ``1 / MAX_FPS``). Keys are read at each frame, so a
+smaller budget also answers keys later; ``b = 1`` draws (and reads keys) at up to ``MAX_FPS``. What
+drawing cost is written to ``summary.json`` (``view``).
 
 Keys: space pause/resume, n (or →) one frame's steps then pause, c colour mode, g outlet gate
 (during the discharge), s screenshot (``view_<t>s.png`` in the run folder), Esc / q / closing the
@@ -74,11 +76,19 @@ class LiveView:
         First colour mode (default: the run's ``output.color_by``).
     gui_factory : callable, optional
         ``gui_factory(view, (width, height))`` returning a ``ti.GUI``-like window (tests).
+    draw_budget : float, optional
+        Share of the run's wall time drawing may take, in (0, 1] (default :data:`DRAW_BUDGET`).
     """
 
-    def __init__(self, run, height_px: int = 480, color_by: str | None = None, gui_factory=None):
+    def __init__(self, run, height_px: int = 480, color_by: str | None = None, gui_factory=None,
+                 draw_budget: float | None = None):
         from taichi_dem import render
+        from taichi_dem.errors import ConfigError
 
+        draw_budget = DRAW_BUDGET if draw_budget is None else draw_budget
+        if not 0.0 < draw_budget <= 1.0:
+            raise ConfigError(f"draw_budget must be in (0, 1] (a share of the wall time), got {draw_budget}")
+        self.draw_budget = float(draw_budget)
         self.run = run
         lo, hi = run.frame_bounds()
         self.front = render.Renderer((lo, hi), view="front", height_px=height_px)
@@ -115,7 +125,7 @@ class LiveView:
     # ------------------------------------------------------------------ drawing
     def frame_period(self) -> float:
         """Wall seconds of computing between frames that keep drawing within the budget."""
-        return max(1.0 / MAX_FPS, self._cost * (1.0 - DRAW_BUDGET) / DRAW_BUDGET)
+        return max(1.0 / MAX_FPS, self._cost * (1.0 - self.draw_budget) / self.draw_budget)
 
     def _colors(self, a):
         p = self.run.sim.particles
@@ -193,7 +203,7 @@ class LiveView:
     def _book(self) -> None:
         self.run.summary_extra["view"] = {
             "frames": self.frames, "draw_s": round(self.draw_s, 3), "paused_s": round(self.paused_s, 3),
-            "draw_fraction": round(self.draw_share(), 4), "draw_budget": DRAW_BUDGET,
+            "draw_fraction": round(self.draw_share(), 4), "draw_budget": self.draw_budget,
             "screenshots": [os.fspath(p) for p in self.screenshots]}
 
     def screenshot(self, path=None):
@@ -310,7 +320,8 @@ class LiveView:
 
 
 def view_run(cfg, out_dir, progress: bool = False, resume: bool = False, height_px: int = 480,
-             color_by: str | None = None, screenshot=None, hold: bool = True, gui_factory=None) -> dict:
+             color_by: str | None = None, screenshot=None, hold: bool = True, gui_factory=None,
+             draw_budget: float | None = None) -> dict:
     """Run one exchanger discharge as :func:`sweeps.run.run_exchanger` does, drawn in a live window.
 
     Parameters
@@ -319,6 +330,8 @@ def view_run(cfg, out_dir, progress: bool = False, resume: bool = False, height_
         Also write the last frame here (PNG) when the run ends.
     hold : bool
         Keep the window open on the last frame until it is closed.
+    draw_budget : float, optional
+        Share of the run's wall time drawing may take, in (0, 1] (:class:`LiveView`).
 
     Returns
     -------
@@ -329,7 +342,7 @@ def view_run(cfg, out_dir, progress: bool = False, resume: bool = False, height_
     from sweeps.run import ExchangerRun
 
     run = ExchangerRun(cfg, out_dir, progress=progress)
-    view = LiveView(run, height_px=height_px, color_by=color_by, gui_factory=gui_factory)
+    view = LiveView(run, height_px=height_px, color_by=color_by, gui_factory=gui_factory, draw_budget=draw_budget)
     run.add_watcher(view)
     summary = run.execute(resume=resume)
     if not view.closed:

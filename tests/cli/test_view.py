@@ -167,8 +167,10 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
                       overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
                                  "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.01}})
     out = tmp_path / "keys"
+    # keys are read at each frame: a budget of 1 reads them at up to 30 frames/s of wall time, so that the
+    # script's six steps fall inside the discharge however slow drawing is on a loaded machine
     s = view_run(cfg, out, gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
-                 height_px=HEIGHT_PX)
+                 height_px=HEIGHT_PX, draw_budget=1.0)
     assert done == ["g-fill", "close", "open", "pause", "step", "quit"]
     assert s["status"] == "interrupted" and "window closed" in s["message"]
     assert (out / "checkpoint.npz").exists() and (out / "summary.json").exists()
@@ -182,6 +184,17 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
     assert len(closed_q) >= 2 and closed_q[-1] == 0.0  # nothing leaves a shut gate (once the falling ones are out)
     shot = iio.imread(v["screenshots"][0])
     assert shot.shape[0] > HEIGHT_PX and shot.std() > 30
+
+
+def test_view_refuses_a_draw_budget_outside_0_1():
+    from sweeps.view import LiveView
+    from taichi_dem.errors import ConfigError
+
+    for b in (0.0, 1.5):
+        with pytest.raises(ConfigError, match=r"draw_budget must be in \(0, 1\]"):
+            LiveView(None, draw_budget=b)
+    res = runner.invoke(app, ["view", "-g", "mini", "--draw-budget", "2"], env={"DISPLAY": None})
+    assert res.exit_code == 2 and "--draw-budget" in res.output
 
 
 def test_view_without_display_says_so_in_one_line():
@@ -214,7 +227,7 @@ def test_view_colours_a_thermal_run_by_temperature(tmp_path):
                       overrides={"run": {"geometry": "mini", "seed": 5, "settle_s": 0.05, "discharge_s": 0.3},
                                  "output": {"frame_interval_s": 0.0}, "thermal": {"enabled": True}})
     view_run(cfg, tmp_path / "th", gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
-             height_px=HEIGHT_PX, color_by="temperature")
+             height_px=HEIGHT_PX, color_by="temperature", draw_budget=1.0)
     assert seen["modes"] == ("band", "speed", "temperature")
     run = seen["view"].run
     s = run.sim.state()
