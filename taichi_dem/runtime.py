@@ -28,6 +28,44 @@ def set_cpu_threads(threads: int | None) -> None:
     _default_threads = None if threads is None else max(1, int(threads))
 
 
+def _memoise_debug_positions() -> None:
+    """Make Taichi's front end format each source excerpt of its debug information once per process.
+
+    For every AST node of every kernel it instantiates, Taichi 1.x formats the node's place in the source
+    (file, line, the line and a caret line, wrapped by ``textwrap``) for the error messages of that
+    kernel; a kernel of a new :class:`~taichi_dem.Simulation` (a new ``data_oriented`` instance, new
+    fields) is instantiated anew, so the same strings are made again for every Simulation, and they are
+    about half of the front end's time. The string depends only on the node's place in its function's
+    source, the key here; the messages are the same. Left as it is where Taichi's context lacks the
+    attributes it reads (another Taichi version).
+    """
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:
+        return
+    original = getattr(ASTTransformerContext, "get_pos_info", None)
+    if original is None or getattr(original, "_tdem_memo", False):
+        return
+    memo: dict = {}
+
+    def get_pos_info(ctx, node):
+        try:
+            body = getattr(node, "body", None)
+            key = (ctx.file, ctx.lineno_offset, ctx.func.func.__code__, ctx.indent, type(node).__name__,
+                   node.lineno, node.end_lineno, node.col_offset, node.end_col_offset,
+                   body[0].lineno if body else None, ctx.src[node.lineno - 1])
+        except (AttributeError, IndexError, TypeError):
+            return original(ctx, node)
+        msg = memo.get(key)
+        if msg is None:
+            msg = memo[key] = original(ctx, node)
+        return msg
+
+    get_pos_info._tdem_memo = True
+    get_pos_info._tdem_original = original
+    ASTTransformerContext.get_pos_info = get_pos_info
+
+
 def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None) -> None:
     """Initialise Taichi for ``arch`` and ``precision`` unless it already is.
 
@@ -51,6 +89,7 @@ def ensure(arch: str = "cpu", precision: str = "f32", threads: int | None = None
         return
     if _current is not None:
         ti.reset()
+    _memoise_debug_positions()
     kw = {} if threads is None else {"cpu_max_num_threads": int(threads)}
     before = _thread_ids()
     ti.init(
