@@ -34,8 +34,8 @@ def _memoise_debug_positions() -> None:
     For every AST node of every kernel it instantiates, Taichi 1.x formats the node's place in the source
     (file, line, the line and a caret line, wrapped by ``textwrap``) for the error messages of that
     kernel; a kernel of a new :class:`~taichi_dem.Simulation` (a new ``data_oriented`` instance, new
-    fields) is instantiated anew, so the same strings are made again for every Simulation, and they are
-    about half of the front end's time. The string depends only on the node's place in its function's
+    fields) is instantiated anew, so the same strings are made again for every Simulation, a sizeable
+    part of the front end's time. The string depends only on the node's place in its function's
     source, the key here; the messages are the same. Left as it is where Taichi's context lacks the
     attributes it reads (another Taichi version).
     """
