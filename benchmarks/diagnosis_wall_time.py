@@ -76,7 +76,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--hidden", default='{"particle_glass.friction": 0.10}', help="JSON: parameter -> value")
     ap.add_argument("--candidates", default=None,
                     help="comma-separated candidate names (default: all five, as diagnose's default call)")
-    ap.add_argument("--design-points", type=int, default=20, help="design nodes besides the 4 replicates")
+    ap.add_argument("--design-points", type=int, default=20, help="design nodes besides the replicates")
+    ap.add_argument("--replicates", type=int, default=4, help="baseline replicates (fill seeds 0 onwards)")
     a = ap.parse_args(argv)
     cache, hidden = EvalCache(Path(a.cache)), json.loads(a.hidden)
     candidates = [t.strip() for t in a.candidates.split(",") if t.strip()] if a.candidates else None
@@ -90,10 +91,11 @@ def main(argv=None) -> dict:
     t_data = time.perf_counter() - t0
     t0 = time.perf_counter()
     r = diagnose(data, model, size=size, seed=0, cache=cache, candidates=candidates,
-                 design_points=a.design_points, executor=make_executor(a.jobs))
+                 design_points=a.design_points, replicates=a.replicates, executor=make_executor(a.jobs))
     t_diag = time.perf_counter() - t0
     res = {"rig": a.rig, "hidden": hidden, "data_seed": a.data_seed, "jobs": a.jobs,
-           "candidates_tried": a.candidates or "all", "design_points": a.design_points, "data_wall_s": round(t_data, 1),
+           "candidates_tried": a.candidates or "all", "design_points": a.design_points,
+           "replicates": a.replicates, "data_wall_s": round(t_data, 1),
            "diagnosis_wall_s": round(t_diag, 1), "diagnosis_runs": r["runs"], "cause": r["cause"],
            "candidates": [{k: c[k] for k in ("name", "score", "consistent") if k in c} for c in r["candidates"]],
            "features": {k: {kk: v[kk] for kk in ("z_baseline",) if kk in v} for k, v in r["features"].items()},
