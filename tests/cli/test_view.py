@@ -168,7 +168,7 @@ def test_view_keys_colour_gate_screenshot_and_close(tmp_path):
                                  "output": {"frame_interval_s": 0.0, "sensor_interval_s": 0.01}})
     out = tmp_path / "keys"
     # keys are read at each frame: a budget of 1 reads them at up to 30 frames/s of wall time, so that the
-    # script's six steps fall inside the discharge however slow drawing is on a loaded machine
+    # script's six steps fall inside the discharge on a loaded machine too (at 0.1 they did not)
     s = view_run(cfg, out, gui_factory=lambda view, res: ScriptedWindow(script, view), hold=False,
                  height_px=HEIGHT_PX, draw_budget=1.0)
     assert done == ["g-fill", "close", "open", "pause", "step", "quit"]
