@@ -18,9 +18,15 @@ Runs, in this order (fill seeds never shared between roles):
   sets with the values of one candidate or a pair drawn from the prior (singles first in turn, then each pair;
   :func:`sweeps.studies.generator.plan`).
 
+``--rig slice``: the same roles on the 20 mm slice at a 12 mm slot (:func:`sweeps.studies.blindset.slice_layout`,
+size ``full``, the default model), each run on ``--threads`` CPU threads.
+
 Run::
 
     nohup python benchmarks/diagnosis_campaign.py > runs/diagnosis_campaign/log.txt 2>&1 &
+    nohup python benchmarks/diagnosis_campaign.py --rig slice --candidates \
+        glass_wall_friction,rolling_resistance,outlet_width --replicates 2 --design-points 8 --nulls 4 \
+        --controls 4 --hidden 4 --pairs 0 --out runs/diagnosis_slice/runs.jsonl > runs/diagnosis_slice/log.txt 2>&1 &
 
 (``sweeps/studies/rates.py`` reads the file: ``python -m sweeps.studies.rates runs/diagnosis_campaign/runs.jsonl``)
 """
@@ -33,10 +39,11 @@ import time
 from pathlib import Path
 
 from sweeps.studies import blindset
-from sweeps.studies.diagnose import CANDIDATES
+from sweeps.studies.diagnose import CANDIDATES, check_candidates
 from sweeps.studies.evalcache import EvalCache
 from sweeps.studies.generator import CONTROL_SEED, HIDDEN_SEED, plan, run_job
 from sweeps.studies.validate import as_set
+from taichi_dem import runtime
 
 
 def main(argv=None) -> None:
@@ -50,13 +57,22 @@ def main(argv=None) -> None:
     ap.add_argument("--control-seed", type=int, default=CONTROL_SEED, help="first fill seed of the controls")
     ap.add_argument("--hidden-seed", type=int, default=HIDDEN_SEED, help="first fill seed of the hidden sets")
     ap.add_argument("--sets-only", action="store_true", help="only the controls and hidden sets (a second round)")
+    ap.add_argument("--rig", choices=("mini", "slice"), default="mini")
+    ap.add_argument("--candidates", default=None, help="comma-separated candidate names (default: all five)")
+    ap.add_argument("--pairs", type=int, default=None, help="hidden sets with two effects at most (default: all pairs)")
+    ap.add_argument("--threads", type=int, default=None, help="CPU threads of every run (default: Taichi's)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    ms = as_set(blindset.layout())
+    if a.threads:
+        runtime.set_cpu_threads(a.threads)
+    ms, model, size = ((as_set(blindset.slice_layout()), {}, "full") if a.rig == "slice"
+                       else (as_set(blindset.layout()), blindset.MODEL, "small"))
+    names = [t.strip() for t in a.candidates.split(",")] if a.candidates else list(CANDIDATES)
+    check_candidates(names)
     cache = EvalCache()  # in memory: the rolling runs of one model are shared; the record is the file
-    jobs = plan(blindset.MODEL, CANDIDATES, a.replicates, a.design_points, a.nulls, a.controls, a.hidden,
-                a.control_seed, a.hidden_seed)
+    jobs = plan(model, {n: CANDIDATES[n] for n in names}, a.replicates, a.design_points, a.nulls, a.controls,
+                a.hidden, a.control_seed, a.hidden_seed, a.pairs)
     if a.sets_only:
         jobs = [j for j in jobs if j["kind"] in ("control", "hidden")]
     for _ in range(2):  # a second pass retries the runs that failed (e.g. while the sources were being edited)
@@ -69,7 +85,7 @@ def main(argv=None) -> None:
                 continue
             t0 = time.perf_counter()
             try:
-                node = run_job(ms, job, blindset.MODEL, "small", cache)
+                node = run_job(ms, job, model, size, cache)
             except Exception as e:  # noqa: BLE001  (a failed run is recorded, the campaign goes on)
                 node = {"values": {}, "failed": ["all"], "jammed": False, "error": repr(e)}
             rec = {**job, "node": node, "elapsed_s": time.perf_counter() - t0}

@@ -37,34 +37,6 @@ from sweeps.studies.diagnose import check_candidates, diagnose
 from sweeps.studies.evalcache import EvalCache
 from sweeps.studies.selftest import synthetic_set
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def slice_geometry(depth_mm: float = 20.0, outlet_mm: float = 12.0) -> dict:
-    """The slice preset's block (``assets/exchanger/slice.toml``) at another depth, with a glass front."""
-    import tomllib
-
-    g = tomllib.loads((ROOT / "assets" / "exchanger" / "slice.toml").read_text())
-    g.pop("description", None)
-    return {**g, "name": f"slice{depth_mm:g}", "depth_mm": depth_mm, "outlet_width_mm": outlet_mm,
-            "front_material": "glass"}
-
-
-#: the discharge observed [s] (after 0.6 s of settling)
-DISCHARGE_S = 1.0
-
-
-def slice_layout(depth_mm: float = 20.0) -> dict:
-    """The slice set's layout (placeholder values): mass flow and wall/bulk velocities in areas a-d."""
-    obs = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
-            "setup": {"discharge_s": DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}]
-    obs += [{"name": f"v_{a}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
-             "setup": {"area": a, "layer": lay, "discharge_s": DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}
-            for a in "abcd" for lay in ("wall", "bulk")]
-    return {"set": {"name": "slice_blind", "kind": "simulation"},
-            "apparatus": {"geometry": slice_geometry(depth_mm)}, "particles": {"diameter_mm": 4.0},
-            "observable": obs}
-
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -84,7 +56,7 @@ def main(argv=None) -> dict:
     if candidates:
         check_candidates(candidates)
     t0 = time.perf_counter()
-    lay, model, size = ((slice_layout(), {}, "full") if a.rig == "slice"
+    lay, model, size = ((blindset.slice_layout(), {}, "full") if a.rig == "slice"
                         else (blindset.layout(), blindset.MODEL, "small"))
     data = synthetic_set(lay, model, hidden, size, a.data_seed, cache, blindset.REL_SIGMA,
                          name=f"{a.rig}_{a.data_seed}")

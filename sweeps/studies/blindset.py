@@ -17,6 +17,8 @@ and so carries the flow level a second time.
 from __future__ import annotations
 
 import copy
+import tomllib
+from pathlib import Path
 
 #: velocity boxes over the whole mini rig width, above and below the tube row (x, z in mm; tubes at z 82-98)
 BOXES = {"up": ([0.0, 80.0], [105.0, 135.0]), "low": ([0.0, 80.0], [45.0, 75.0])}
@@ -53,3 +55,31 @@ def layout(name: str = "mini_blind") -> dict:
     return {"set": {"name": name, "kind": "simulation"}, "apparatus": {"geometry": "mini"},
             "particles": {"diameter_mm": 4.0},
             "observable": [dict(copy.deepcopy(o), value=1.0, uncertainty=1.0) for o in OBSERVABLES]}
+
+
+#: the slice's discharge observed [s] (after 0.6 s of settling, size "full")
+SLICE_DISCHARGE_S = 1.0
+
+
+def slice_geometry(depth_mm: float = 20.0, outlet_mm: float = 12.0) -> dict:
+    """The slice preset's block (``assets/exchanger/slice.toml``) at another depth, with a glass front."""
+    root = Path(__file__).resolve().parents[2]
+    g = tomllib.loads((root / "assets" / "exchanger" / "slice.toml").read_text())
+    g.pop("description", None)
+    return {**g, "name": f"slice{depth_mm:g}", "depth_mm": depth_mm, "outlet_width_mm": outlet_mm,
+            "front_material": "glass"}
+
+
+def slice_layout(depth_mm: float = 20.0) -> dict:
+    """The slice set's layout (placeholder values), size "full": the seed rig's x/z layout and tubes, ``depth_mm``
+    deep, glass front, steel back, a 12 mm slot; the mass flow and the downward velocities in the glass-wall
+    layer and in the bulk of the four areas a-d, as a user of this rig would observe it."""
+    obs = [{"name": "mass_flow", "quantity": "mass_flow", "unit": "g/s", "experiment": "discharge",
+            "setup": {"discharge_s": SLICE_DISCHARGE_S}, "value": 1.0, "uncertainty": 1.0}]
+    obs += [{"name": f"v_{a}_{lay}", "quantity": "velocity", "unit": "mm/s", "experiment": "discharge",
+             "setup": {"area": a, "layer": lay, "discharge_s": SLICE_DISCHARGE_S}, "value": 1.0,
+             "uncertainty": 1.0}
+            for a in "abcd" for lay in ("wall", "bulk")]
+    return {"set": {"name": "slice_blind", "kind": "simulation"},
+            "apparatus": {"geometry": slice_geometry(depth_mm)}, "particles": {"diameter_mm": 4.0},
+            "observable": obs}

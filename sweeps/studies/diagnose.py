@@ -75,6 +75,7 @@ from sweeps.studies.selection import (
     MARGIN_BASELINE,
     Problem,
     decide,
+    decide_by_evidence,
     model_posterior,
     score_candidate,
     separating_feature,
@@ -138,6 +139,11 @@ def _feature_errors(fm, node: dict) -> np.ndarray:
         out[i] = s
     return out
 
+
+#: the ways of naming a cause (``diagnose(decision=...)``)
+DECISIONS = ("margins", "evidence")
+#: the baseline's posterior at or above which the evidence decision needs no cause, when none was measured
+BASELINE_FLOOR = 0.5
 
 #: a discharge whose flow is below this fraction of the replicates' mean is clogging, not flowing
 CLOG_FRACTION = 0.25
@@ -204,7 +210,7 @@ class Study:
 
 
 def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, design_points,
-            design_seed=0, executor=None) -> Study:
+            design_seed=0, executor=None, surface: str = "quadratic") -> Study:
     """Run (or read from the cache) the design of a layout and fit the emulator (steps 1–3 of the module doc)."""
     if replicates < 2:
         raise ValueError(f"replicates must be >= 2 (their scatter is part of the noise model), got {replicates}")
@@ -213,7 +219,7 @@ def prepare(ms, model, size, seed, candidates, cache, experiments, replicates, d
     params = _params(ms, candidates)
     des = dsg.make_design(params, model, design_points, replicates, seed, design_seed)
     nodes = dsg.run_design(ms, model, des, size, cache, experiments, executor)
-    return study_from_nodes(ms, model, candidates, des, nodes)
+    return study_from_nodes(ms, model, candidates, des, nodes, surface)
 
 
 def _params(ms, candidates) -> tuple:
@@ -222,10 +228,11 @@ def _params(ms, candidates) -> tuple:
     return tuple(dict.fromkeys(p for c in cands for p in c.params))
 
 
-def study_from_nodes(ms, model, candidates, des, nodes: list[dict]) -> Study:
+def study_from_nodes(ms, model, candidates, des, nodes: list[dict], surface: str = "quadratic") -> Study:
     """The emulator of a design whose nodes were run (:func:`sweeps.studies.sampling.evaluate_node`'s dicts, in
     the order of ``des``): features, clogging, failed nodes and the surfaces (steps 1 and 3 of the module doc).
-    ``des`` may hold more baseline replicates than :func:`prepare` makes (any fill seeds)."""
+    ``des`` may hold more baseline replicates than :func:`prepare` makes (any fill seeds); ``surface`` names the
+    emulator's surfaces (:data:`sweeps.studies.emulator.SURFACES`)."""
     fm = feature_map(ms)
     cands = [c for c in _candidates(candidates) if any(dsg.acts(p, e, s) for p in c.params for e, s in ms.runs())]
     params = _params(ms, candidates)
@@ -243,7 +250,7 @@ def study_from_nodes(ms, model, candidates, des, nodes: list[dict]) -> Study:
                 F[i, k] = np.nan
     failed = np.array([bool(nd["failed"]) or nd["jammed"] or bool(nd["clogged"]) for nd in nodes])
     em = Emulator(params, lo, hi, des.u, F, des.replicate, err2, failed, _active(fm, ms, params),
-                  [f.setup for f in fm.features])
+                  [f.setup for f in fm.features], surface)
     return Study(fm, cands, params, lo, hi, u0, des, nodes, em)
 
 
@@ -366,7 +373,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
              experiments=None, replicates: int = 4, design_points: int = 20, pairs: bool = True,
              margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0,
              margin_baseline: float = MARGIN_BASELINE, executor=None, chi2_bound: float | None = None,
-             study: Study | None = None, nu: float | None = None) -> dict:
+             study: Study | None = None, nu: float | None = None, discrepancy: dict | None = None,
+             surface: str = "quadratic", decision: str = "margins", baseline_floor: float = BASELINE_FLOOR) -> dict:
     """Name the effect (or two) that explains the residuals of ``model`` against ``mset`` (module doc).
 
     Parameters
@@ -410,6 +418,20 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     nu : float, optional
         Score with a Student-t likelihood of ν degrees of freedom (:class:`sweeps.studies.selection.Problem`);
         default Gaussian.
+    discrepancy : dict, optional
+        The model-discrepancy term (Kennedy & O'Hagan 2001, J. R. Stat. Soc. B 63:425, sec. 4.3): a systematic
+        error δ of the model common to every candidate, Gaussian with zero mean and a stated relative sd per
+        quantity (``{"fill_packing_fraction": 0.007}``: the model's packing trusted to 0.7 %). δ does not depend
+        on the parameters, so it integrates out analytically: Σ_δ = J diag((τ_q |y|)²) Jᵀ joins the measurement
+        covariance, and a systematic offset of that size is not taken for a second cause. Default none.
+    surface : {"quadratic", "gp"}
+        The emulator's surface per feature (:data:`sweeps.studies.emulator.SURFACES`).
+    decision : {"margins", "evidence"}
+        Name the cause by the K-fold scores and their margins (:func:`sweeps.studies.selection.decide`) or by
+        the posterior model probabilities (:func:`sweeps.studies.selection.decide_by_evidence`).
+    baseline_floor : float
+        With ``decision="evidence"``: the baseline's posterior at or above which no cause is needed (measured on
+        baseline realisations by :mod:`sweeps.studies.rates`).
     study : Study, optional
         A design already run and fitted (:func:`study_from_nodes`); then ``replicates``, ``design_points``,
         ``seed`` and ``design_seed`` only label the result.
@@ -421,22 +443,30 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     """
     if data_realisations < 0:
         raise ValueError(f"data_realisations must be >= 0, got {data_realisations}")
+    if decision not in DECISIONS:
+        raise ValueError(f"decision must be one of {', '.join(DECISIONS)}, got {decision!r}")
+    if not 0 < baseline_floor <= 1:
+        raise ValueError(f"baseline_floor must be in (0, 1], got {baseline_floor}")
     ms = as_set(mset)
     cache = cache if isinstance(cache, EvalCache) else EvalCache(cache)
     t0 = time.perf_counter()
     misses0, hits0 = cache.misses, cache.hits
     st = study if study is not None else prepare(ms, model, size, seed, candidates, cache, experiments, replicates,
-                                                 design_points, design_seed, executor)
+                                                 design_points, design_seed, executor, surface)
     fm, cands, params, lo, hi, u0, des, nodes, em = (st.fm, st.cands, st.params, st.lo, st.hi, st.u0, st.design,
                                                      st.nodes, st.emulator)
     f, cov, cens = measured(ms, fm)
+    cov = cov + discrepancy_covariance(ms, fm, discrepancy)
     noise_factor = 0.0 if data_realisations == 0 else 1.0 / data_realisations
     pb = Problem(f, cov, cens, em, u0, noise_factor, chi2_bound, nu)
 
     base = score_candidate(pb, [], lo, hi)
     scored = _score_all(pb, cands, params, lo, hi, pairs)
-    choice = decide(scored, dict(base), margin, margin_baseline)
     posterior = model_posterior(base, scored)
+    if decision == "evidence":
+        choice = decide_by_evidence(scored, base, posterior, baseline_floor)
+    else:
+        choice = decide(scored, dict(base), margin, margin_baseline)
 
     names = fm.names
     features = _feature_report(pb, fm, f, cov, cens, em, u0, base)
@@ -453,6 +483,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
             "model": dict(model or {}), "replicates": replicates,
             "design_points": design_points, "margin": margin, "margin_baseline": margin_baseline,
             "data_realisations": data_realisations, "chi2_bound": chi2_bound, "nu": nu,
+            "discrepancy": dict(discrepancy or {}), "surface": surface, "decision": decision,
+            "baseline_floor": baseline_floor if decision == "evidence" else None,
             "features": features, "observables": observables,
             "design": _design_report(params, des, nodes, em, names),
             "baseline": {"score": base["score"], "chi2": base["chi2"], "chi2_p95": base["chi2_p95"],
@@ -460,6 +492,23 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
                          "log_evidence": base["log_evidence"], "posterior": posterior["baseline"]},
             "candidates": cand_out, "cause": cause, "gain": gain,
             "runs": cache.misses - misses0, "cache_hits": cache.hits - hits0, "elapsed_s": time.perf_counter() - t0}
+
+
+def discrepancy_covariance(ms, fm, discrepancy: dict | None) -> np.ndarray:
+    """Σ_δ of the features from relative sds per quantity (``diagnose(discrepancy=...)``); zeros for none."""
+    from sweeps.studies.data import QUANTITIES
+
+    K = len(fm)
+    if not discrepancy:
+        return np.zeros((K, K))
+    for q, v in discrepancy.items():
+        if q not in QUANTITIES:
+            raise ValueError(f"discrepancy: unknown quantity {q!r} (one of {', '.join(QUANTITIES)})")
+        if not (math.isfinite(float(v)) and 0 <= float(v) < 1):
+            raise ValueError(f"discrepancy[{q!r}] must be a relative sd in [0, 1), got {v}")
+    obs = {o.name: (o.value_si if math.isfinite(o.value_si) else 1.0) for o in ms.observables}
+    sig = {o.name: float(discrepancy.get(o.quantity, 0.0)) * abs(obs[o.name]) for o in ms.observables}
+    return fm.covariance(obs, sig)
 
 
 def coverage(result: dict, truth: dict[str, float], level: str = "ci95") -> bool | None:

@@ -87,6 +87,8 @@ def ledoit_wolf_correlation(X: np.ndarray) -> tuple[np.ndarray, float]:
 class FeatureSurface:
     """The quadratic surface of one feature (see the module docstring)."""
 
+    kind = "quadratic"
+
     def __init__(self, x: np.ndarray, y: np.ndarray, replicate: np.ndarray, err2: np.ndarray | None = None,
                  active: np.ndarray | None = None):
         self.active = np.ones(x.shape[1], bool) if active is None else np.asarray(active, bool)
@@ -163,24 +165,43 @@ class FeatureSurface:
         return 1.0 - np.exp(-0.5 * d2 / MISFIT_LENGTH**2)
 
     def summary(self) -> dict:
-        return {"nodes": self.n, "terms": self.p, "square_terms": self.square, "cross_terms": self.cross,
+        return {"surface": self.kind, "nodes": self.n, "terms": self.p, "square_terms": self.square,
+                "cross_terms": self.cross,
                 "noise_sd": math.sqrt(self.noise_var), "replicate_sd": math.sqrt(self.rep_var),
                 "residual_sd": math.sqrt(self.resid_ms), "run_sd": math.sqrt(self.run_var),
                 "misfit_sd": math.sqrt(self.lof_var), "misfit_p": self.lof_p,
                 "replicates": self.replicates}
 
 
+#: the surfaces an emulator can fit per feature, by name
+SURFACES = ("quadratic", "gp")
+
+
+def surface_class(name: str):
+    """The surface class of a name of :data:`SURFACES` (the process' lives in :mod:`sweeps.studies.gp_surface`)."""
+    if name == "gp":
+        from sweeps.studies.gp_surface import GPSurface
+
+        return GPSurface
+    return FeatureSurface
+
+
 class Emulator:
-    """Surfaces of all features over the design's parameters (u in the parameters' search scale)."""
+    """Surfaces of all features over the design's parameters (u in the parameters' search scale): the quadratic of
+    this module or (``surface="gp"``) a Gaussian process (:mod:`sweeps.studies.gp_surface`)."""
 
     def __init__(self, params, lo, hi, u: np.ndarray, F: np.ndarray, replicate: np.ndarray,
                  err2: np.ndarray | None = None, failed: np.ndarray | None = None,
-                 active: np.ndarray | None = None, groups: list[str] | None = None):
+                 active: np.ndarray | None = None, groups: list[str] | None = None, surface: str = "quadratic"):
+        if surface not in SURFACES:
+            raise ValueError(f"surface must be one of {', '.join(SURFACES)}, got {surface!r}")
         self.params = tuple(params)
+        self.surface = surface
         self.lo, self.hi = np.asarray(lo, float), np.asarray(hi, float)
         x = self.scale(u)
-        self.surfaces = [FeatureSurface(x, F[:, i], replicate, None if err2 is None else err2[:, i],
-                                        None if active is None else active[i])
+        cls = surface_class(surface)
+        self.surfaces = [cls(x, F[:, i], replicate, None if err2 is None else err2[:, i],
+                             None if active is None else active[i])
                          for i in range(F.shape[1])]
         self.noise_cov = self._noise_covariance(x, F, groups, np.asarray(replicate, bool))
         self.failed_u = u[failed] if failed is not None and np.any(failed) else np.zeros((0, len(self.params)))

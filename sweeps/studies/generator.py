@@ -122,11 +122,13 @@ def _nuisance(rng) -> float:
 
 
 def plan(model: dict | None, candidates: dict, replicates: int, design_points: int, nulls: int, controls: int,
-         hidden: int, control_seed: int = CONTROL_SEED, hidden_seed: int = HIDDEN_SEED) -> list[dict]:
+         hidden: int, control_seed: int = CONTROL_SEED, hidden_seed: int = HIDDEN_SEED,
+         pairs: int | None = None) -> list[dict]:
     """The runs of a campaign (:mod:`sweeps.studies.rates`), in order: the design (replicates, nodes), the nulls,
     then hidden sets and controls in turn (the first control first of all: a failure of the generator's path
-    shows at once). A hidden set's candidates: the singles in turn, then each pair once; its values drawn from
-    the prior (:func:`draw_values`) and its restitution from the nuisance's range, from its own seed."""
+    shows at once). A hidden set's candidates: the singles in turn, then each pair once (``pairs``: how many
+    pairs at most; default as many as there are, or ``hidden``); its values drawn from the prior
+    (:func:`draw_values`) and its restitution from the nuisance's range, from its own seed."""
     import itertools
 
     params = tuple(p for c in candidates.values() for p in c.params)
@@ -135,9 +137,10 @@ def plan(model: dict | None, candidates: dict, replicates: int, design_points: i
              "params": list(params), "u": des.u[i].tolist()} for i in range(des.n)]
     jobs += [{"kind": "null", "seed": NULL_SEED + i} for i in range(nulls)]
     singles = [[c] for c in candidates]
-    pairs = [list(p) for p in itertools.combinations(candidates, 2)]
-    n_single = max(0, hidden - len(pairs))
-    models = [singles[i % len(singles)] for i in range(n_single)] + pairs[:hidden - n_single]
+    combos = [list(p) for p in itertools.combinations(candidates, 2)]
+    n_pair = min(len(combos) if pairs is None else int(pairs), hidden)
+    n_single = hidden - n_pair
+    models = [singles[i % len(singles)] for i in range(n_single)] + combos[:n_pair]
     hid, ctl = [], []
     for i, names in enumerate(models):
         rng = np.random.default_rng([hidden_seed + i, 11])

@@ -92,6 +92,9 @@ class Setting:
     experiments: dict | None = None
     rel_sigma: dict = field(default_factory=lambda: dict(blindset.REL_SIGMA))
     nu: float | None = None  # the Student-t likelihood's dof (None: Gaussian)
+    surface: str = "quadratic"  # the emulator's surfaces (sweeps.studies.emulator.SURFACES)
+    decision: str = "margins"  # how the cause is named (sweeps.studies.diagnose.DECISIONS)
+    discrepancy: dict | None = None  # the model-discrepancy term's relative sds per quantity
 
     @property
     def ms(self):
@@ -107,13 +110,18 @@ def make_study(cfg: Setting, design: list[dict], nulls: list[dict]) -> Study:
     rep = np.array([r["replicate"] for r in design] + [True] * len(nulls))
     des = dsg.Design(params, u, seeds, rep)
     return study_from_nodes(cfg.ms, cfg.model, cfg.candidates and list(cfg.candidates), des,
-                            [r["node"] for r in design + nulls])
+                            [r["node"] for r in design + nulls], cfg.surface)
 
 
-def diagnose_set(cfg: Setting, data: dict, st: Study, bound: float | None, margin: float | None) -> dict:
-    """THE call every control and hidden set goes through (one set of options for all)."""
+def diagnose_set(cfg: Setting, data: dict, st: Study, bound: float | None, margin: float | None,
+                 floor: float | None = None) -> dict:
+    """THE call every control and hidden set goes through (one set of options for all): the null's bound, and its
+    naming threshold (``margin``, for the margins' decision) or baseline floor (``floor``, for the evidence's)."""
     opts = {} if margin is None else {"margin_baseline": margin}
+    if floor is not None:
+        opts["baseline_floor"] = min(1.0, max(floor, 1e-300))
     return diagnose(data, cfg.model, size=cfg.size, seed=0, study=st, chi2_bound=bound, nu=cfg.nu,
+                    decision=cfg.decision, discrepancy=cfg.discrepancy,
                     candidates=cfg.candidates and list(cfg.candidates),
                     replicates=int(st.design.replicate.sum()), design_points=int((~st.design.replicate).sum()),
                     **opts)
@@ -129,15 +137,19 @@ def null_statistics(cfg: Setting, design: list[dict], nulls: list[dict]) -> list
         res = diagnose_set(cfg, d, st, None, None)
         best = min(res["candidates"], key=lambda c: c["score"])
         out.append({"seed": r["seed"], "chi2": res["baseline"]["chi2"], "chi2_p95": res["baseline"]["chi2_p95"],
-                    "gain": res["baseline"]["score"] - best["score"], "best": best["name"]})
+                    "gain": res["baseline"]["score"] - best["score"], "best": best["name"],
+                    "baseline_posterior": res["baseline"]["posterior"]})
     return out
 
 
 def thresholds(stats: list[dict]) -> dict:
-    """The bound B and the naming threshold M: the largest of the nulls' χ² and gains (module docstring)."""
+    """The bound B, the naming threshold M and the baseline floor P₀: the largest of the nulls' χ² and gains and
+    the smallest of their baseline posteriors (module docstring)."""
     c = np.array([s["chi2"] for s in stats])
     g = np.array([s["gain"] for s in stats])
+    p0 = np.array([s["baseline_posterior"] for s in stats])
     return {"n": len(stats), "chi2_bound": float(c.max()), "margin_baseline": float(g.max()),
+            "baseline_floor": float(p0.min()),
             "chi2_quantiles": {q: float(np.quantile(c, q)) for q in (0.5, 0.9, 0.95)},
             "gain_quantiles": {q: float(np.quantile(g, q)) for q in (0.5, 0.9, 0.95)},
             "chi2_p95_reference": float(stats[0]["chi2_p95"]) if stats else math.nan,
@@ -165,7 +177,7 @@ def evaluate(cfg: Setting, st: Study, recs: list[dict], th: dict) -> list[dict]:
             continue
         d = noisy_set(cfg.layout, r["node"]["values"], cfg.rel_sigma, r["seed"], heavy=True,
                       name=f"{r['kind']}_{r['seed']}")
-        res = diagnose_set(cfg, d, st, th["chi2_bound"], th["margin_baseline"])
+        res = diagnose_set(cfg, d, st, th["chi2_bound"], th["margin_baseline"], th["baseline_floor"])
         zs = [abs(v["z_baseline"]) for v in res["features"].values() if math.isfinite(v["z_baseline"])]
         oc = outcome(res, name)
         rows.append({"seed": r["seed"], "kind": r["kind"], "truth": name, "values": r["values"],
@@ -277,12 +289,20 @@ def main(argv=None) -> None:
     ap.add_argument("--out", required=True, help="the analysis as JSON (and beside it the same name .md)")
     ap.add_argument("--sets", default=None, help="controls and hidden sets from another file (a second round)")
     ap.add_argument("--nu", type=float, default=None, help="Student-t likelihood's dof (default: Gaussian)")
+    ap.add_argument("--surface", default="quadratic", help="the emulator's surfaces: quadratic or gp")
+    ap.add_argument("--decision", default="margins", help="how a cause is named: margins or evidence")
+    ap.add_argument("--discrepancy", default=None, help='JSON: quantity -> relative sd of the model\'s discrepancy')
+    ap.add_argument("--rig", choices=("mini", "slice"), default="mini")
+    ap.add_argument("--candidates", default=None, help="comma-separated candidate names (default: all five)")
     a = ap.parse_args(argv)
     recs = load(a.runs)
     if a.sets:
         other = load(a.sets)
         recs["control"], recs["hidden"] = other["control"], other["hidden"]
-    res = analyse(Setting(nu=a.nu), recs)
+    cands = tuple(t.strip() for t in a.candidates.split(",")) if a.candidates else None
+    rig = ({"layout": blindset.slice_layout(), "model": {}, "size": "full"} if a.rig == "slice" else {})
+    res = analyse(Setting(nu=a.nu, surface=a.surface, decision=a.decision, candidates=cands,
+                          discrepancy=json.loads(a.discrepancy) if a.discrepancy else None, **rig), recs)
     Path(a.out).write_text(json.dumps(res, indent=1, default=float))
     Path(a.out).with_suffix(".md").write_text(markdown(res))
     print(json.dumps({"thresholds": res["thresholds"], "table": res["table"]}, indent=1, default=float))
