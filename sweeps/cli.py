@@ -464,7 +464,38 @@ StrengthOpt = Annotated[list[float] | None, typer.Option("--strength", help="Hid
 #: diagnose's options that only a self-test reads, and those a self-test does not read (by parameter name)
 _SELFTEST_ONLY = ("controls", "reference_design_points", "strength")
 _DATA_ONLY = ("data", "model", "observables", "data_realisations", "jobs", "scheduler", "margin_baseline",
-              "chi2_bound", "nu")
+              "chi2_bound", "nu", "surface", "decision", "baseline_floor", "discrepancy")
+
+
+def _diagnosis_method(surface: str, decision: str, baseline_floor: float | None, discrepancy: str | None) -> dict:
+    """``diagnose``'s method options from the command line, checked (one-line errors naming the option)."""
+    from sweeps.studies.data import QUANTITIES
+    from sweeps.studies.diagnose import DECISIONS
+    from sweeps.studies.emulator import SURFACES
+
+    if surface not in SURFACES:
+        _fail(f"--surface must be one of {', '.join(SURFACES)}, got {surface!r}")
+    if decision not in DECISIONS:
+        _fail(f"--decision must be one of {', '.join(DECISIONS)}, got {decision!r}")
+    if baseline_floor is not None and not (0 < baseline_floor <= 1 and decision == "evidence"):
+        _fail(f"--baseline-floor must be in (0, 1] and goes with --decision evidence, got {baseline_floor:g}"
+              + ("" if decision == "evidence" else f" with --decision {decision}"))
+    disc = {}
+    for item in (discrepancy or "").split(","):
+        if not item.strip():
+            continue
+        q, _, v = item.partition("=")
+        try:
+            disc[q.strip()] = float(v)
+        except ValueError:
+            _fail(f"--discrepancy: {item!r} is not quantity=relative_sd")
+        if q.strip() not in QUANTITIES or not 0 <= disc[q.strip()] < 1:
+            _fail(f"--discrepancy: {q.strip()!r} must be a quantity ({', '.join(QUANTITIES)}) with a relative sd in "
+                  f"[0, 1), got {v}")
+    out = {"surface": surface, "decision": decision, "discrepancy": disc or None}
+    if baseline_floor is not None:
+        out["baseline_floor"] = baseline_floor
+    return out
 
 
 def _given(ctx: typer.Context, names) -> list[str]:
@@ -539,6 +570,18 @@ def diagnose(ctx: typer.Context,
              nu: Annotated[float | None, typer.Option(
                  "--nu", help="A Student-t likelihood of nu degrees of freedom (robust to one clogged observable; "
                               "default: Gaussian)")] = None,
+             surface: Annotated[str, typer.Option(
+                 "--surface", help="The emulator's surface per feature: quadratic or gp (a Gaussian process with a "
+                                   "learned nugget)")] = "quadratic",
+             decision: Annotated[str, typer.Option(
+                 "--decision", help="Name the cause by score margins or by posterior model probabilities "
+                                    "(evidence)")] = "margins",
+             baseline_floor: Annotated[float | None, typer.Option(
+                 "--baseline-floor", help="With --decision evidence: the baseline's posterior at or above which no "
+                                          "cause is needed (default 0.5; a measured null's smallest)")] = None,
+             discrepancy: Annotated[str | None, typer.Option(
+                 "--discrepancy", help="The model-discrepancy term, relative sd per quantity, e.g. "
+                                       "fill_packing_fraction=0.007,mass_flow=0.02")] = None,
              cache: CacheOpt = None,
              self_test: Annotated[bool, typer.Option(
                  "--self-test", help="Run `tdem selftest` (same options; --size small by default)")] = False,
@@ -562,6 +605,7 @@ def diagnose(ctx: typer.Context,
     for option, value in (("--margin-baseline", margin_baseline), ("--chi2-bound", chi2_bound), ("--nu", nu)):
         if value is not None and not (value > 0 if option != "--margin-baseline" else value >= 0):
             _fail(f"{option} must be {'>= 0' if option == '--margin-baseline' else '> 0'}, got {value:g}")
+    method = _diagnosis_method(surface, decision, baseline_floor, discrepancy)
     from sweeps.executors import make_executor
     from sweeps.studies.commands import cmd_diagnose
 
@@ -570,7 +614,7 @@ def diagnose(ctx: typer.Context,
     _data_command(cmd_diagnose, out, data=data, model=model, size=size or "full",
                   seed=seed or 0, observables=_names(observables), candidates=names, cache=cache, replicates=replicates,
                   design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
-                  margin_baseline=margin_baseline, chi2_bound=chi2_bound, nu=nu,
+                  margin_baseline=margin_baseline, chi2_bound=chi2_bound, nu=nu, method=method,
                   store=_run_store(store, no_store), arch=arch, log=_note,
                   executor=None if jobs == 1 and scheduler is None else make_executor(jobs, scheduler))
     _plot("plot_diagnosis", out)

@@ -111,7 +111,8 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
                  replicates: int = 4, design_points: int = 20, margin: float = 4.0, pairs: bool = True,
                  data_realisations: float = 1.0, store=None, arch: str | None = None, executor=None,
                  candidates: list[str] | None = None, log=None, margin_baseline: float | None = None,
-                 chi2_bound: float | None = None, nu: float | None = None) -> str:
+                 chi2_bound: float | None = None, nu: float | None = None, method: dict | None = None) -> str:
+    """``tdem diagnose``: ``method`` holds ``diagnose``'s surface, decision, baseline_floor and discrepancy."""
     from sweeps.studies.diagnose import diagnose, markdown
     from sweeps.studies.experiments import with_arch
 
@@ -120,7 +121,7 @@ def cmd_diagnose(data: str, model: str | None = None, out: Path = Path("diagnosi
     r = diagnose(ms, model_tables, size=size, seed=seed, candidates=candidates, cache=_cache(cache, store),
                  replicates=replicates, design_points=design_points, margin=margin, pairs=pairs,
                  data_realisations=data_realisations, experiments=with_arch(arch), executor=executor,
-                 chi2_bound=chi2_bound, nu=nu,
+                 chi2_bound=chi2_bound, nu=nu, **(method or {}),
                  **({} if margin_baseline is None else {"margin_baseline": margin_baseline}))
     _write(out, "diagnosis", r, markdown(r))
     c = r["cause"]

@@ -285,51 +285,45 @@ def model_posterior(baseline: dict, results: list[dict], prior: dict | None = No
     return {n: float(x) for n, x in zip(names, w, strict=True)}
 
 
-#: the evidence decision's shares (:func:`decide_by_evidence`): a single effect is named when the models that
-#: contain it hold this share of the posterior beyond the baseline, a pair only when it holds this share alone,
-#: and an effect is listed among the tied when its models hold at least this share
-NAME_SHARE = 0.8
-PAIR_SHARE = 0.8
-TIE_SHARE = 0.2
+#: the evidence decision (:func:`decide_by_evidence`): the share of the posterior beyond the baseline that the
+#: models named must hold together, and how many models an answer may list before it names nothing
+CREDIBLE_SHARE = 0.8
+MAX_TIED = 3
 
 
 def decide_by_evidence(results: list[dict], baseline: dict, posterior: dict[str, float], baseline_floor: float,
-                       name_share: float = NAME_SHARE, pair_share: float = PAIR_SHARE,
-                       tie_share: float = TIE_SHARE) -> dict:
+                       share: float = CREDIBLE_SHARE, max_tied: int = MAX_TIED) -> dict:
     """Model choice by posterior model probabilities (:func:`model_posterior`) instead of score margins.
 
     * **no cause needed** when the baseline's posterior is at least ``baseline_floor`` (measured on baseline
       realisations: the smallest they gave) and its χ² is within the bound, else **none explains the residuals**;
-    * else, over the posterior beyond the baseline: a pair is the **cause found** when it holds ``pair_share`` by
-      itself; else the single effect whose models (it alone, and every pair with it) hold ``name_share`` is; else
-      **ambiguous** between the effects whose models hold ``tie_share`` each (two or more), or **none explains**;
-    * a named cause whose fit leaves χ² above the bound: **none explains the residuals**.
+    * else the smallest set of candidates (singles and pairs, most probable first) that holds ``share`` of the
+      posterior beyond the baseline: one candidate is the **cause found** (**none explains the residuals** when
+      its fit leaves χ² above the bound); two to ``max_tied`` are **ambiguous** between them; more, and the
+      data single out no cause: **none explains the residuals**.
 
-    A second effect added to a true one takes some of the posterior of every data set (the best of four pairs
-    with it fits the noise better than the single); the inclusion share counts that posterior for the effect
-    both models contain, and a pair is named only when the data single it out.
-    Returns ``{"status", "name", "tied", "counted", "weights", "inclusion"}``.
+    A pair is penalised by its prior (:data:`MODEL_PRIOR`: ten pairs share what five singles do) and by the
+    Occam factor of its second parameter in the evidence, not by a margin.
+    Returns ``{"status", "name", "tied", "counted", "weights", "credible"}``.
     """
     by = {r["name"]: r for r in results}
-    out = {"weights": dict(posterior), "counted": [r["name"] for r in results], "tied": [], "inclusion": {}}
+    out = {"weights": dict(posterior), "counted": [r["name"] for r in results], "tied": [], "credible": []}
     if posterior["baseline"] >= baseline_floor or not results:
         return dict(out, status="no cause needed" if baseline["consistent"] else "none explains the residuals",
                     name=None)
     rest = max(1.0 - posterior["baseline"], 1e-300)
-    singles = [r["name"] for r in results if len(r["members"]) == 1]
-    inc = {s: sum(posterior[r["name"]] for r in results if s in r["members"]) / rest for s in singles}
-    out["inclusion"] = inc
-    pairs = {r["name"]: posterior[r["name"]] / rest for r in results if len(r["members"]) > 1}
-    best_pair = max(pairs, key=pairs.get) if pairs else None
-    if best_pair is not None and pairs[best_pair] >= pair_share:
-        name = best_pair
-    else:
-        name = max(inc, key=inc.get)
-        if inc[name] < name_share:
-            tied = sorted((s for s in singles if inc[s] >= tie_share), key=lambda s: -inc[s])
-            if len(tied) > 1:
-                return dict(out, status="ambiguous", name=None, tied=tied)
-            return dict(out, status="none explains the residuals", name=None, tied=tied)
-    if not by[name]["consistent"]:
-        return dict(out, status="none explains the residuals", name=None, tied=[name])
-    return dict(out, status="cause found", name=name)
+    ranked = sorted((r["name"] for r in results), key=lambda n: -posterior[n])
+    held, credible = 0.0, []
+    for name in ranked:
+        credible.append(name)
+        held += posterior[name] / rest
+        if held >= share:
+            break
+    out["credible"] = credible
+    if len(credible) == 1:
+        if not by[credible[0]]["consistent"]:
+            return dict(out, status="none explains the residuals", name=None, tied=credible)
+        return dict(out, status="cause found", name=credible[0])
+    if len(credible) <= max_tied:
+        return dict(out, status="ambiguous", name=None, tied=credible)
+    return dict(out, status="none explains the residuals", name=None, tied=[])

@@ -338,6 +338,44 @@ def test_diagnose_passes_the_measured_null_and_the_robust_likelihood(monkeypatch
     assert seen["chi2_bound"] is None and seen["nu"] is None and "margin_baseline" not in seen  # the defaults
 
 
+def test_diagnose_passes_the_method_options(monkeypatch, tmp_path):
+    from sweeps.studies import diagnose
+
+    seen = {}
+
+    def stop(*a, **kw):
+        seen.update(kw)
+        raise ValueError("stopped after the call")
+
+    monkeypatch.setattr(diagnose, "diagnose", stop)
+    res = invoke("diagnose", "seed_experiment", "--surface", "gp", "--decision", "evidence", "--baseline-floor",
+                 "0.48", "--discrepancy", "fill_packing_fraction=0.007,mass_flow=0.02", "--no-store", "--out",
+                 tmp_path / "o")
+    assert res.exit_code == 2 and "stopped after the call" in res.output
+    assert (seen["surface"], seen["decision"], seen["baseline_floor"]) == ("gp", "evidence", 0.48)
+    assert seen["discrepancy"] == {"fill_packing_fraction": 0.007, "mass_flow": 0.02}
+    seen.clear()
+    invoke("diagnose", "seed_experiment", "--no-store", "--out", tmp_path / "p")
+    assert (seen["surface"], seen["decision"], seen["discrepancy"]) == ("quadratic", "margins", None)
+    assert "baseline_floor" not in seen
+
+
+@pytest.mark.parametrize("args, option", [
+    (("--surface", "spline"), "--surface"), (("--decision", "vote"), "--decision"),
+    (("--baseline-floor", "0.5"), "--baseline-floor"), (("--decision", "evidence", "--baseline-floor", "0"),
+                                                         "--baseline-floor"),
+    (("--discrepancy", "packing=0.01"), "--discrepancy"), (("--discrepancy", "mass_flow=2"), "--discrepancy"),
+    (("--discrepancy", "mass_flow"), "--discrepancy")])
+def test_diagnose_refuses_a_method_option_out_of_range(monkeypatch, args, option):
+    from sweeps.studies import diagnose
+
+    monkeypatch.setattr(diagnose, "diagnose", lambda *a, **kw: pytest.fail("a diagnosis started"))
+    res = invoke("diagnose", "seed_experiment", *args, "--no-store")
+    assert res.exit_code == 2
+    lines = _lines(res)
+    assert len(lines) == 1 and lines[0].startswith(f"error: {option}"), lines
+
+
 @pytest.mark.parametrize("option, value", [("--chi2-bound", "0"), ("--nu", "-1"), ("--margin-baseline", "-0.5")])
 def test_diagnose_refuses_a_bound_or_nu_out_of_range(monkeypatch, option, value):
     from sweeps.studies import diagnose
@@ -349,7 +387,8 @@ def test_diagnose_refuses_a_bound_or_nu_out_of_range(monkeypatch, option, value)
     assert len(lines) == 1 and lines[0].startswith(f"error: {option} must be"), lines
 
 
-@pytest.mark.parametrize("option, value", [("--chi2-bound", "16"), ("--nu", "4"), ("--margin-baseline", "2")])
+@pytest.mark.parametrize("option, value", [("--chi2-bound", "16"), ("--nu", "4"), ("--margin-baseline", "2"),
+                                           ("--surface", "gp"), ("--decision", "evidence")])
 def test_the_self_test_refuses_the_data_diagnosis_thresholds(fake_selftest, tmp_path, option, value):
     res = invoke("diagnose", "--self-test", option, value, "--no-store", "--out", tmp_path / "o")
     assert res.exit_code == 2 and "not used by the self-test" in res.output and not fake_selftest

@@ -91,7 +91,7 @@ def _score_all(pb):
 def test_a_stated_discrepancy_keeps_a_systematic_offset_from_naming_a_second_cause():
     """Data: effect a at u = 0.6 plus a systematic offset of the packing feature by 4 realisation sd (the model's
     fill lighter than the data's). Without a discrepancy term the pair a+b takes the posterior; with the stated
-    discrepancy of that feature (sd 4 σ) the single a is named."""
+    discrepancy of that feature (sd 4 σ) the single a is the most probable and the pair is not named."""
     sd = 0.01
     f = np.array([0.6, 0.3, 4 * sd])
     cov_meas = 1e-8 * np.eye(3)
@@ -100,9 +100,11 @@ def test_a_stated_discrepancy_keeps_a_systematic_offset_from_naming_a_second_cau
         pb = Problem(f, cov_meas + disc, np.zeros(3), LinearFake(A, sd), np.zeros(2))
         base, res = _score_all(pb)
         post = model_posterior(base, res)
-        answers[label] = decide_by_evidence(res, base, post, baseline_floor=0.5)
-    assert answers["none"]["name"] == "a+b"
-    assert answers["stated"]["name"] == "a"
+        answers[label] = (post, decide_by_evidence(res, base, post, baseline_floor=0.5))
+    post, d = answers["none"]
+    assert d["name"] == "a+b" and post["a+b"] > 0.9
+    post, d = answers["stated"]
+    assert post["a"] > 2 * post["a+b"] and d["name"] != "a+b" and "a" in ([d["name"]] + d["tied"])
 
 
 def test_evidence_decision_names_a_single_ties_two_and_needs_nothing_for_the_baseline():
