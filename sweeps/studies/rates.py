@@ -48,7 +48,7 @@ from sweeps.studies import blindset
 from sweeps.studies import sampling as dsg
 from sweeps.studies.diagnose import CANDIDATES, Study, diagnose, study_from_nodes
 from sweeps.studies.evalcache import EvalCache
-from sweeps.studies.generator import noisy_set, plan, run_job
+from sweeps.studies.generator import CONTROL_SEED, HIDDEN_SEED, noisy_set, plan, run_job
 from sweeps.studies.selftest import outcome
 from sweeps.studies.validate import as_set
 
@@ -220,12 +220,13 @@ def table(rows: list[dict]) -> dict:
     return out
 
 
-def records(cfg: Setting, replicates: int, design_points: int, nulls: int, controls: int, hidden: int) -> dict:
+def records(cfg: Setting, replicates: int, design_points: int, nulls: int, controls: int, hidden: int,
+            control_seed: int = CONTROL_SEED, hidden_seed: int = HIDDEN_SEED) -> dict:
     """A campaign run here, in memory (:func:`sweeps.studies.generator.plan`), as :func:`load` reads one."""
     cands = dict(CANDIDATES) if cfg.candidates is None else {n: CANDIDATES[n] for n in cfg.candidates}
     cache = EvalCache()
     out: dict[str, list[dict]] = {"design": [], "null": [], "control": [], "hidden": []}
-    for job in plan(cfg.model, cands, replicates, design_points, nulls, controls, hidden):
+    for job in plan(cfg.model, cands, replicates, design_points, nulls, controls, hidden, control_seed, hidden_seed):
         try:
             node = run_job(cfg.ms, job, cfg.model, cfg.size, cache, cfg.experiments)
         except Exception as e:  # noqa: BLE001  (a failed run is recorded, as the campaign's file does)

@@ -270,20 +270,22 @@ def test_full_effects_at_6_sigma_named_or_at_most_one_ambiguous(full_results):
 # ------------------------------------------------------------------------------------------ slow: error rates
 @pytest.fixture(scope="module")
 def campaign_rates():
+    """The measured configuration (the Gaussian-process emulator, the t likelihood, the decision by evidence) on
+    the third round's sets: ``TDEM_CAMPAIGN`` (the design and the nulls) and ``TDEM_CAMPAIGN_SETS`` (the sets,
+    e.g. benchmarks/results/diagnosis_campaign/runs.jsonl and sets3.jsonl), or the campaign run here."""
     from sweeps.studies import rates
 
-    cfg = rates.Setting()
-    where = os.environ.get("TDEM_CAMPAIGN")
-    recs = rates.load(where) if where else rates.records(cfg, replicates=8, design_points=20, nulls=40, controls=30,
-                                                          hidden=40)
+    cfg = rates.Setting(surface="gp", nu=4.0, decision="evidence")
+    where, sets = os.environ.get("TDEM_CAMPAIGN"), os.environ.get("TDEM_CAMPAIGN_SETS")
+    recs = rates.load(where) if where else rates.records(cfg, replicates=8, design_points=20, nulls=40, controls=60,
+                                                          hidden=60, control_seed=32000, hidden_seed=42000)
+    if sets:
+        other = rates.load(sets)
+        recs["control"], recs["hidden"] = other["control"], other["hidden"]
     return rates.analyse(cfg, recs)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (benchmarks/results/diagnosis_campaign/): 4 false causes in 30 controls, 13 % (Wilson 95 %: "
-    "5-30 %); the null is measured on the design's path with Gaussian noise and the blind generator's "
-    "Student-t noise crosses its naming threshold (1.8) more often; docs/diagnose.md, 'The error rates'"))
 def test_rates_false_cause_on_controls(campaign_rates):
     """At least 30 controls that set no threshold; false causes at most 5 %, upper 95 % limit at most 15 %."""
     from sweeps.studies.rates import markdown
@@ -293,14 +295,20 @@ def test_rates_false_cause_on_controls(campaign_rates):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: the right cause named or tied in 11 of 26 sets carried at 3 sigma (42 %, Wilson 95 %: 26-61 %), "
-    "coverage 6 of 12 (50 %): pairs absorb single effects and the outlet's fits fall short of the truth; "
-    "docs/diagnose.md, 'The error rates'"))
-def test_rates_named_when_carried_and_covered(campaign_rates):
-    """The right cause named or tied in at least 70 % of the sets carried at 3 σ or more; coverage ≥ 85 %."""
+def test_rates_named_when_carried(campaign_rates):
+    """The right cause named or tied in at least 70 % of the sets carried at 3 σ or more."""
     from sweeps.studies.rates import markdown
 
-    t = campaign_rates["table"]
-    assert t["hidden_3sigma"]["named_or_tied"]["rate"] >= 0.7, markdown(campaign_rates)
-    assert t["coverage"]["rate"] >= 0.85, markdown(campaign_rates)
+    assert campaign_rates["table"]["hidden_3sigma"]["named_or_tied"]["rate"] >= 0.7, markdown(campaign_rates)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (benchmarks/results/diagnosis_campaign/rates3_gp_t4_evidence.md): coverage 18 of 29 (62 %, "
+    "Wilson 95 %: 44-77 %): the emulator's mean is off at rolling resistance near its range's top, size spread "
+    "above 0.2 and the pairs; docs/diagnose.md, 'A third round'"))
+def test_rates_intervals_cover(campaign_rates):
+    """The true values inside the 95 % intervals in at least 85 % of the sets whose cause was named or tied."""
+    from sweeps.studies.rates import markdown
+
+    assert campaign_rates["table"]["coverage"]["rate"] >= 0.85, markdown(campaign_rates)

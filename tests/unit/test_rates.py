@@ -148,3 +148,26 @@ def test_student_t_likelihood_and_its_held_out_conditional():
     assert t.heldout(mu, SS, 3)[0] > g.heldout(mu, SS, 3)[0]
     with pytest.raises(ValueError, match="nu"):
         Problem(f, np.zeros((4, 4)), np.zeros(4), None, np.zeros(0), nu=0.0)
+
+
+@pytest.fixture(scope="module")
+def evidence(campaign):
+    """The same records analysed by the Gaussian-process emulator, the t likelihood and the evidence decision."""
+    import dataclasses
+
+    recs, _ = campaign
+    cfg = dataclasses.replace(CFG, surface="gp", nu=4.0, decision="evidence")
+    return rates.analyse(cfg, recs)
+
+
+def test_the_evidence_decision_through_the_same_harness(evidence):
+    """Its baseline floor is the nulls' smallest baseline posterior; on the fakes it keeps the controls clean and
+    names (or ties) the carried effects, with covering intervals."""
+    th, t = evidence["thresholds"], evidence["table"]
+    assert th["baseline_floor"] == min(s["baseline_posterior"] for s in evidence["null"])
+    assert 0 < th["baseline_floor"] < 1
+    assert t["controls"]["false_cause"]["n"] == 10 and t["controls"]["false_cause"]["k"] <= 1, evidence["rows"]
+    strong = t["hidden_3sigma"]
+    n = strong["named_or_tied"]["n"]
+    assert n >= 5 and strong["named_or_tied"]["k"] >= n - 1, evidence["rows"]
+    assert t["coverage"]["n"] >= 5 and t["coverage"]["k"] >= t["coverage"]["n"] - 2, evidence["rows"]
