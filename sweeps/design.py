@@ -79,6 +79,24 @@ def resolve(cfg: RunConfig) -> RunConfig:
     return cfg.replace(run={"execution": execution, "chunks": chunks})
 
 
+def shared_capacity(cases: list[Case]) -> list[Case]:
+    """The cases with one capacity, the largest any of them needs, as ``run.max_particles`` where none is set.
+
+    A Simulation's capacity is part of its shape (:mod:`taichi_dem.engine`): in one process the cases of one
+    shape borrow one engine's compiled kernels, where capacities a few slots apart would each pay Taichi's front
+    end again. Free slots beyond the particles change no bit (``tests/unit/test_engine_pool.py``,
+    ``tests/integration/test_exchanger.py``), so the shared capacity changes no result. A case that starts from
+    another state keeps that state's capacity.
+    """
+    from sweeps.filling import capacity_of
+
+    free = [i for i, c in enumerate(cases) if c.cfg.run.max_particles is None and c.cfg.run.start_from is None]
+    if len(free) < 2:
+        return cases
+    cap = max(capacity_of(cases[i].cfg) for i in free)
+    return [Case(c.name, c.cfg.replace(run={"max_particles": cap})) if i in free else c for i, c in enumerate(cases)]
+
+
 def exchanger_job(cfg: RunConfig, out_dir: str | None = None, checkpoint: bool = False,
                   steady_heat: dict | None = None) -> dict:
     """One exchanger run, as an executor job: ``{"summary": dict, "files": {name: bytes}, "steady": dict}``.
@@ -92,13 +110,13 @@ def exchanger_job(cfg: RunConfig, out_dir: str | None = None, checkpoint: bool =
     import tempfile
 
     from sweeps.run import run_exchanger
-    from taichi_dem import runtime
     from taichi_dem.errors import SimulationError
 
     tmp = tempfile.TemporaryDirectory(prefix="tdem_job_") if out_dir is None else None
     folder = Path(tmp.name if tmp else out_dir)
     try:
-        runtime.reset()  # a new shape of arrays; earlier kernels go to the offline cache
+        # no runtime.reset() around the run: a worker keeps its compiled engines (taichi_dem.engine), and the
+        # next case of the same shape (shared_capacity) borrows one instead of compiling again
         try:
             if steady_heat is None:
                 summary = run_exchanger(cfg, folder)
@@ -108,15 +126,12 @@ def exchanger_job(cfg: RunConfig, out_dir: str | None = None, checkpoint: bool =
                 summary = record_discharge(cfg, folder)
         except SimulationError:
             summary = json.loads((folder / "summary.json").read_text())
-        finally:
-            runtime.reset()
         steady = None
         if steady_heat is not None:
             from sweeps.heat_steady.sweep_steady import steady_result
 
             steady = (steady_result(folder, steady_heat) if summary.get("status") == "ok"
                       else {"error": f"the run ended {summary.get('status')}"})
-            runtime.reset()
         files = {}
         if tmp is not None:
             names = list(RESULT_FILES) + (["checkpoint.npz"] if checkpoint else [])
@@ -205,7 +220,7 @@ def run_cases(cases: list[Case], out_dir, progress: bool = False, log=print, exe
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     columns = COLUMNS + (STEADY_COLUMNS if steady_heat is not None else [])
-    cases = [Case(c.name, resolve(c.cfg)) for c in cases]
+    cases = shared_capacity([Case(c.name, resolve(c.cfg)) for c in cases])
     rows: dict[int, dict] = {}
     keys: dict[int, str] = {}
     jobs, index = [], []

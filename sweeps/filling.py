@@ -64,6 +64,16 @@ def estimate_capacity(cfg, g, space, headroom: float, rng) -> int:
     return int(1.15 * lattice_vol * (math.pi / 6) / v_p / LATTICE_SPACING**3) + 1000
 
 
+def capacity_of(cfg) -> int:
+    """The slots :class:`sweeps.run.ExchangerRun` gives a run of ``cfg`` that neither starts from another state
+    nor sets ``run.max_particles``: :func:`estimate_capacity` on its geometry and seed."""
+    import geometry as geo
+
+    g = cfg.exchanger()
+    return estimate_capacity(cfg, g, geo.FreeSpace(g), headroom(g, cfg.particles.r_max),
+                             np.random.default_rng(cfg.run.seed))
+
+
 class Inserter:
     """Puts particles into the rig and records them in the run's bookkeeping.
 

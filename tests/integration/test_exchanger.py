@@ -164,3 +164,29 @@ def test_pour_fill_speed_frames_and_vtk_snapshots(tmp_path):
     assert {"velocity", "radius", "tag"} <= set(m.point_data) and len(m.points) > 300
     frames = iio.imread(tmp_path / "p" / "flow.gif", index=None)
     assert frames.shape[0] >= 4
+
+
+def test_a_larger_capacity_changes_no_bit_of_a_run(tmp_path):
+    """Free slots beyond the particles (a sweep's shared capacity, sweeps.design.shared_capacity) change nothing:
+    the same fill, discharge, recycling and sorts give the same positions and the same time series."""
+    from sweeps.filling import capacity_of
+
+    cfg = mini(settle_s=0.1, discharge_s=0.3, sort_interval_s=0.05, recycle_interval_s=0.02)
+    cap = capacity_of(cfg)
+    a = ExchangerRun(cfg, tmp_path / "a")
+    assert a.capacity == cap
+    a.execute()
+    b = ExchangerRun(cfg.replace(run={"max_particles": cap + 300}), tmp_path / "b")
+    b.execute()
+    assert b.capacity == cap + 300 and a.sorts == b.sorts >= 5
+    pa, pb = a.sim.state(), b.sim.state()
+    active = pa["active"].astype(bool)
+    np.testing.assert_array_equal(pb["active"][:cap].astype(bool), active)
+    assert not pb["active"][cap:].any()
+    np.testing.assert_array_equal(pa["position"][active], pb["position"][:cap][active])
+
+    def series(folder):
+        rows = list(csv.DictReader((folder / "timeseries.csv").open()))
+        return [{k: v for k, v in r.items() if "wall" not in k} for r in rows]
+
+    assert series(tmp_path / "a") == series(tmp_path / "b")
