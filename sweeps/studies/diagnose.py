@@ -16,6 +16,8 @@ Procedure
    residual mean square) and the surface's own predictive variance.
    Failed, jammed or clogging runs (flow below a quarter of the replicates') are data: left out of the
    surfaces of the features they lack or cannot be fitted with, and a fit among them is flagged.
+   ``surface="gp"``: a Gaussian process per feature instead (:mod:`sweeps.studies.gp_surface`: a plane, an
+   ARD process and a learned nugget).
 4. **Model choice** (:mod:`sweeps.studies.selection`): every single candidate and every pair of them is
    scored by K-fold prediction over the features (fit on all but one, predict it; the posterior-predictive
    log density, no added penalty); weights ∝ exp(−score/2). A cause is named only when it beats the
@@ -26,6 +28,10 @@ Procedure
    ``chi2_bound`` and ``margin_baseline`` may come from a measured null (:mod:`sweeps.studies.rates`:
    baseline realisations diagnosed like data) instead of χ²₉₅ and the hand-set margin; each model's log
    evidence and posterior probability under stated priors are reported beside the decision.
+   ``decision="evidence"`` decides by those posterior probabilities instead
+   (:func:`sweeps.studies.selection.decide_by_evidence`: the smallest set of candidates holding 80 % of the
+   posterior beyond the baseline, the baseline's floor ``baseline_floor`` measured on a null), and
+   ``discrepancy`` adds a stated model-discrepancy term to the measurement covariance.
 5. **Fit**: posterior median with 68 % / 95 % credible intervals over the physical range; a fit whose
    interval reaches a bound says so. Gain: the features' z before (baseline) and after (fit).
 
