@@ -364,6 +364,16 @@ def _cause(choice: dict, by: dict, cand_out: list[dict], base: dict, pb, cands, 
     return cause
 
 
+def _posterior_words(choice: dict, posterior: dict, floor: float) -> str:
+    """What the evidence decision read: the baseline's posterior against its floor, and the shares of the
+    posterior beyond the baseline that the credible candidates hold."""
+    words = f"baseline posterior {posterior['baseline']:.2f} (floor {floor:.2f})"
+    rest = 1.0 - posterior["baseline"]
+    if choice.get("credible") and rest > 0:
+        words += "; beyond it " + ", ".join(f"{n} {posterior[n] / rest:.2f}" for n in choice["credible"])
+    return words + "; "
+
+
 def _design_report(params, des, nodes, em, names) -> dict:
     """The design's nodes (parameters, seed, replicate, failed / jammed / clogged) and the emulator's surfaces."""
     return {"params": list(params),
@@ -481,6 +491,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     cand_out = _candidate_report(scored, params, base, dict(choice, posterior=posterior), names)
     by = {r["name"]: r for r in scored}
     cause = _cause(choice, by, cand_out, base, pb, cands, names, margin, margin_baseline)
+    if decision == "evidence":
+        cause["evidence"] = _posterior_words(choice, posterior, baseline_floor) + cause["evidence"]
     gain = None
     if choice["status"] == "cause found":
         zf = by[choice["name"]]["z_fit"]
