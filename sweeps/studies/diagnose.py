@@ -390,7 +390,8 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
              margin: float = MARGIN, data_realisations: float = 1.0, design_seed: int = 0,
              margin_baseline: float = MARGIN_BASELINE, executor=None, chi2_bound: float | None = None,
              study: Study | None = None, nu: float | None = None, discrepancy: dict | None = None,
-             surface: str = "quadratic", decision: str = "margins", baseline_floor: float = BASELINE_FLOOR) -> dict:
+             surface: str = "quadratic", decision: str = "margins", baseline_floor: float = BASELINE_FLOOR,
+             model_prior: dict | None = None) -> dict:
     """Name the effect (or two) that explains the residuals of ``model`` against ``mset`` (module doc).
 
     Parameters
@@ -448,6 +449,9 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
     baseline_floor : float
         With ``decision="evidence"``: the baseline's posterior at or above which no cause is needed (measured on
         baseline realisations by :mod:`sweeps.studies.rates`).
+    model_prior : dict, optional
+        The prior of the three levels of model, ``{"baseline", "single", "pair"}`` (normalised; each level's
+        share split equally between its models); default :data:`sweeps.studies.selection.MODEL_PRIOR`.
     study : Study, optional
         A design already run and fitted (:func:`study_from_nodes`); then ``replicates``, ``design_points``,
         ``seed`` and ``design_seed`` only label the result.
@@ -478,7 +482,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
 
     base = score_candidate(pb, [], lo, hi)
     scored = _score_all(pb, cands, params, lo, hi, pairs)
-    posterior = model_posterior(base, scored)
+    posterior = model_posterior(base, scored, model_prior)
     if decision == "evidence":
         choice = decide_by_evidence(scored, base, posterior, baseline_floor)
     else:
@@ -503,6 +507,7 @@ def diagnose(mset, model: dict | None = None, size: str = "full", seed: int = 0,
             "data_realisations": data_realisations, "chi2_bound": chi2_bound, "nu": nu,
             "discrepancy": dict(discrepancy or {}), "surface": surface, "decision": decision,
             "baseline_floor": baseline_floor if decision == "evidence" else None,
+            "model_prior": model_prior,
             "features": features, "observables": observables,
             "design": _design_report(params, des, nodes, em, names),
             "baseline": {"score": base["score"], "chi2": base["chi2"], "chi2_p95": base["chi2_p95"],

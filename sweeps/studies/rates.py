@@ -95,6 +95,7 @@ class Setting:
     surface: str = "quadratic"  # the emulator's surfaces (sweeps.studies.emulator.SURFACES)
     decision: str = "margins"  # how the cause is named (sweeps.studies.diagnose.DECISIONS)
     discrepancy: dict | None = None  # the model-discrepancy term's relative sds per quantity
+    model_prior: dict | None = None  # the levels' prior (sweeps.studies.selection.MODEL_PRIOR when None)
 
     @property
     def ms(self):
@@ -121,7 +122,7 @@ def diagnose_set(cfg: Setting, data: dict, st: Study, bound: float | None, margi
     if floor is not None:
         opts["baseline_floor"] = min(1.0, max(floor, 1e-300))
     return diagnose(data, cfg.model, size=cfg.size, seed=0, study=st, chi2_bound=bound, nu=cfg.nu,
-                    decision=cfg.decision, discrepancy=cfg.discrepancy,
+                    decision=cfg.decision, discrepancy=cfg.discrepancy, model_prior=cfg.model_prior,
                     candidates=cfg.candidates and list(cfg.candidates),
                     replicates=int(st.design.replicate.sum()), design_points=int((~st.design.replicate).sum()),
                     **opts)
@@ -293,6 +294,7 @@ def main(argv=None) -> None:
     ap.add_argument("--surface", default="quadratic", help="the emulator's surfaces: quadratic or gp")
     ap.add_argument("--decision", default="margins", help="how a cause is named: margins or evidence")
     ap.add_argument("--discrepancy", default=None, help='JSON: quantity -> relative sd of the model\'s discrepancy')
+    ap.add_argument("--model-prior", default=None, help='JSON: {"baseline", "single", "pair"} -> prior weight')
     ap.add_argument("--rig", choices=("mini", "slice"), default="mini")
     ap.add_argument("--candidates", default=None, help="comma-separated candidate names (default: all five)")
     a = ap.parse_args(argv)
@@ -303,7 +305,8 @@ def main(argv=None) -> None:
     cands = tuple(t.strip() for t in a.candidates.split(",")) if a.candidates else None
     rig = ({"layout": blindset.slice_layout(), "model": {}, "size": "full"} if a.rig == "slice" else {})
     res = analyse(Setting(nu=a.nu, surface=a.surface, decision=a.decision, candidates=cands,
-                          discrepancy=json.loads(a.discrepancy) if a.discrepancy else None, **rig), recs)
+                          discrepancy=json.loads(a.discrepancy) if a.discrepancy else None,
+                          model_prior=json.loads(a.model_prior) if a.model_prior else None, **rig), recs)
     Path(a.out).write_text(json.dumps(res, indent=1, default=float))
     Path(a.out).with_suffix(".md").write_text(markdown(res))
     print(json.dumps({"thresholds": res["thresholds"], "table": res["table"]}, indent=1, default=float))

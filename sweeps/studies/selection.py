@@ -273,6 +273,10 @@ def model_posterior(baseline: dict, results: list[dict], prior: dict | None = No
     """Posterior model probabilities from each model's log evidence (``log_evidence``: the likelihood averaged
     over the uniform prior of its parameters on the grid) and the level priors :data:`MODEL_PRIOR`."""
     prior = dict(prior or MODEL_PRIOR)
+    if set(prior) != set(MODEL_PRIOR) or not all(v > 0 for v in prior.values()):
+        raise ValueError(f"model prior: positive weights for exactly {', '.join(MODEL_PRIOR)}, got {prior}")
+    total = sum(prior.values())
+    prior = {k: v / total for k, v in prior.items()}
     n_single = sum(len(r["members"]) == 1 for r in results) or 1
     n_pair = sum(len(r["members"]) > 1 for r in results) or 1
     names = ["baseline"] + [r["name"] for r in results]

@@ -124,3 +124,17 @@ def test_evidence_decision_names_a_single_ties_two_and_needs_nothing_for_the_bas
     d = decide_by_evidence([r for r in res if r["name"] != "a+b"], base,
                            model_posterior(base, [r for r in res if r["name"] != "a+b"]), baseline_floor=0.5)
     assert d["status"] == "ambiguous" and set(d["tied"]) == {"a", "b"}
+
+
+def test_the_level_prior_moves_the_posterior_as_bayes_rule_says():
+    """Halving the pair level's prior against the single's halves the pair's posterior odds; a prior with a
+    missing or non-positive level is refused."""
+    pb = Problem(np.array([0.6, 0.3, 0.04]), 1e-8 * np.eye(3), np.zeros(3), LinearFake(A, 0.01), np.zeros(2))
+    base, res = _score_all(pb)
+    even = model_posterior(base, res)
+    less = model_posterior(base, res, {"baseline": 1.0, "single": 1.0, "pair": 0.5})
+    assert (less["a+b"] / less["a"]) == pytest.approx(0.5 * even["a+b"] / even["a"], rel=1e-9)
+    assert sum(less.values()) == pytest.approx(1.0)
+    for bad in ({"baseline": 1.0, "single": 1.0}, {"baseline": 1.0, "single": 1.0, "pair": 0.0}):
+        with pytest.raises(ValueError, match="model prior"):
+            model_posterior(base, res, bad)
