@@ -171,7 +171,7 @@ def test_a_larger_capacity_changes_no_bit_of_a_run(tmp_path):
     the same fill, discharge, recycling and sorts give the same positions and the same time series."""
     from sweeps.filling import capacity_of
 
-    cfg = mini(settle_s=0.1, discharge_s=0.3, sort_interval_s=0.05, recycle_interval_s=0.02)
+    cfg = mini(settle_s=0.1, discharge_s=0.2, sort_interval_s=0.04, recycle_interval_s=0.02)
     cap = capacity_of(cfg)
     a = ExchangerRun(cfg, tmp_path / "a")
     assert a.capacity == cap
