@@ -38,7 +38,8 @@ Procedure
 JSON schema of :func:`diagnose` (parameter values in their own units)::
 
     {"set", "size", "apparatus" (:func:`sweeps.studies.validate.apparatus_used`), "seed", "model", "replicates",
-     "design_points", "margin", "margin_baseline", "data_realisations",
+     "design_points", "margin", "margin_baseline", "data_realisations", "chi2_bound", "nu", "discrepancy",
+     "surface", "decision", "baseline_floor", "model_prior",
      "features": {name: {"kind", "measured", "sigma_meas", "noise_sd", "predicted_baseline",
                          "sigma_baseline", "z_baseline", "censored"}},
      "observables": {name: {"measured", "uncertainty", "replicate_mean", "replicate_sd", "z", "unit"}},
