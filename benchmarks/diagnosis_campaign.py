@@ -25,8 +25,9 @@ Run::
 
     nohup python benchmarks/diagnosis_campaign.py > runs/diagnosis_campaign/log.txt 2>&1 &
     nohup python benchmarks/diagnosis_campaign.py --rig slice --candidates \
-        glass_wall_friction,rolling_resistance,outlet_width --replicates 2 --design-points 8 --nulls 4 \
-        --controls 4 --hidden 4 --pairs 0 --out runs/diagnosis_slice/runs.jsonl > runs/diagnosis_slice/log.txt 2>&1 &
+        glass_wall_friction,rolling_resistance,outlet_width --replicates 2 --design-points 6 --nulls 2 \
+        --controls 4 --hidden 4 --pairs 0 --threads 1 --out runs/diagnosis_slice/runs.jsonl \
+        > runs/diagnosis_slice/log.txt 2>&1 &
 
 (``sweeps/studies/rates.py`` reads the file: ``python -m sweeps.studies.rates runs/diagnosis_campaign/runs.jsonl``)
 """

@@ -11,7 +11,9 @@ Roles of the runs (fill seeds never shared between roles; ``benchmarks/diagnosis
   - the **"no cause needed" bound** B: the largest baseline χ² among the nulls (and the consistency bound of
     every fit);
   - the **naming threshold** M (``margin_baseline``): the largest gain of the best candidate (single or
-    pair) over the baseline, baseline score − best score, among the nulls.
+    pair) over the baseline, baseline score − best score, among the nulls;
+  - the **baseline floor** P₀ (``baseline_floor``, for ``decision="evidence"``): the smallest posterior
+    probability of the baseline among the nulls.
 
   Under exchangeability a new null exceeds the largest of n with probability 1/(n + 1) (2.4 % for n = 40), so
   each is a one-sided bound at about 97.6 %, chosen (before any control was seen) below the 5 % target

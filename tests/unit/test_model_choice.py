@@ -32,7 +32,8 @@ def test_gp_nugget_is_the_scatter_and_its_intervals_cover():
     def truth(x):
         return np.sin(2 * x[:, 0]) + 0.3 * x[:, 1] ** 2
 
-    s = GPSurface(x, truth(x) + 0.05 * rng.normal(size=len(x)), rep)
+    y = truth(x) + 0.05 * rng.normal(size=len(x))
+    s = GPSurface(x, y, rep)
     assert 0.6 * 0.05 < math.sqrt(s.noise_var) < 1.4 * 0.05
     xt = rng.uniform(-0.7, 0.7, size=(200, 2))
     m, v = s.predict(xt)
@@ -40,9 +41,10 @@ def test_gp_nugget_is_the_scatter_and_its_intervals_cover():
     _, v_corner = s.predict(np.array([[1.0, 1.0]]))
     _, v_base = s.predict(np.zeros((1, 2)))
     assert v_corner[0] > 4 * v_base[0]
-    again = GPSurface(x, truth(x) + 0.05 * np.random.default_rng(3).normal(size=len(x)), rep)
     assert s.summary()["surface"] == "gp"
-    assert np.isfinite(again.predict(xt)[0]).all()
+    # the optimiser's restarts are seeded: the same data give the same surface
+    again = GPSurface(x, y.copy(), rep)
+    np.testing.assert_allclose(again.predict(xt)[0], m, rtol=1e-9, atol=1e-12)
 
 
 def test_emulator_takes_either_surface_by_name():
