@@ -55,7 +55,7 @@ def model_with(mu_r: float, mu_s_pp: float | None = None, mu_r_pp: float | None 
     return m
 
 
-def _repose_deg(model: dict, mset, size: str, seed: int) -> tuple[float, float]:
+def repose_deg(model: dict, mset, size: str, seed: int) -> tuple[float, float]:
     """(angle [deg], wall time [s]) of the repose pot of ``mset``'s repose observable under ``model``."""
     setup = {**mset.apparatus(), **dict(mset["repose_angle"].setup)}
     t0 = time.perf_counter()
@@ -73,7 +73,7 @@ def pp_rolling_scan(mu_r_pp_values, mu_r: float, mset=None, size: str = "full", 
     rows = []
     for v in mu_r_pp_values:
         m = model_with(mu_r, mu_s_pp, mu_r_pp=v)
-        deg, wall_s = _repose_deg(m, mset, size, seed)
+        deg, wall_s = repose_deg(m, mset, size, seed)
         row = {"mu_r_pp": float(v), "mu_s_pp": m["particle_particle"].get("friction", 0.268),
                "repose_deg": deg, "repose_wall_s": wall_s, "beaker": beaker_check(m, mset, size=size, seed=seed)}
         rows.append(row)
@@ -129,7 +129,7 @@ def repose_scan(mu_s_values, mu_r: float, mset=None, size: str = "full", seed: i
     o = mset["repose_angle"]
     rows = []
     for mu_s in mu_s_values:
-        deg, wall_s = _repose_deg(model_with(mu_r, mu_s), mset, size, seed)
+        deg, wall_s = repose_deg(model_with(mu_r, mu_s), mset, size, seed)
         rows.append({"mu_s_pp": float(mu_s), "repose_deg": deg, "wall_s": wall_s})
         log(f"repose: mu_s_pp {mu_s:.3f} -> {rows[-1]['repose_deg']:.2f} deg ({rows[-1]['wall_s']:.0f} s)")
     rows.sort(key=lambda r: r["mu_s_pp"])
