@@ -128,7 +128,7 @@ class Job:
     resume_dir: Path | None = None
 
 
-def points(root: Path) -> dict[str, dict[str, float]]:
+def points() -> dict[str, dict[str, float]]:
     """The campaign's parameter points by name: ``base`` and the design's ``p00`` …"""
     out = {"base": dict(BASELINE)}
     out.update({f"p{i:02d}": p for i, p in enumerate(design())})
@@ -139,7 +139,7 @@ def write_configs(root: Path) -> None:
     """Every run config and ``design.json`` under ``root`` (written once; kept if present)."""
     root.mkdir(parents=True, exist_ok=True)
     (root / "configs").mkdir(exist_ok=True)
-    pts = points(root)
+    pts = points()
     (root / "design.json").write_text(json.dumps({"priors": {k: v[:2] for k, v in PRIORS.items()},
                                                   "fixed": {"particle_steel.rolling_friction": STEEL_MU_R},
                                                   "fill_seed": FILL_SEED, "design_seed": DESIGN_SEED,
@@ -163,7 +163,7 @@ def jobs(root: Path) -> list[Job]:
     tdem = [str(Path(py).parent / "tdem")]
     out = [Job("fill", (*tdem, "run", "-c", str(root / "configs/fill.toml"), "--out", str(runs / "fill"), "--quiet"),
                root / "state.npz", resume_dir=runs / "fill")]
-    pts = points(root)
+    pts = points()
     for name in pts:
         out.append(Job(name, (*tdem, "run", "-c", str(root / f"configs/{name}.toml"), "--out", str(runs / name),
                               "--quiet"), runs / name / "summary.json", after=("fill",), resume_dir=runs / name))
@@ -184,7 +184,7 @@ def _order(all_jobs: list[Job], first: list[str] | None) -> list[Job]:
     return sorted(all_jobs, key=lambda j: rank.get(j.name, len(rank)))
 
 
-def _argv_of(job: Job) -> tuple[str, ...]:
+def argv_of(job: Job) -> tuple[str, ...]:
     """A run job whose folder holds a checkpoint goes on from it (``tdem run --resume``)."""
     if job.resume_dir is not None and (job.resume_dir / "checkpoint.npz").exists():
         return (job.argv[0], "run", "--resume", str(job.resume_dir), "--quiet")
@@ -221,7 +221,7 @@ def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=p
             job = ready.pop(0)
             todo.remove(job)
             fh = open(root / "logs" / f"{job.name}.log", "a")
-            running[job.name] = (subprocess.Popen(_argv_of(job), stdout=fh, stderr=subprocess.STDOUT, env=env),
+            running[job.name] = (subprocess.Popen(argv_of(job), stdout=fh, stderr=subprocess.STDOUT, env=env),
                                  job, time.time())
             log(f"{time.strftime('%H:%M:%S')} {job.name}: started")
         time.sleep(2.0)
@@ -234,7 +234,7 @@ def materials(root: Path, name: str) -> dict:
     from sweeps.studies.seed_study import beaker_check, repose_deg
 
     mset = load_measurements("seed_experiment")
-    model = model_of(points(root)[name])
+    model = model_of(points()[name])
     deg, wall_s = repose_deg(model, mset, "full", 0)
     res = {"point": name, "repose_deg": deg, "repose_wall_s": wall_s, "beaker": beaker_check(model, mset)}
     path = root / "materials" / f"{name}.json"

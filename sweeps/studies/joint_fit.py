@@ -1,0 +1,221 @@
+"""The joint calibration's analysis: what each campaign run gives, the emulators, the posterior, the table.
+
+Observables (seven rows, the raw measurements of ``assets/data/seed_experiment.toml``):
+
+* the rig's mass flow and the four tracked velocities (the camera operator, :func:`run_tracks`): a design
+  point's *shift* is its continuation minus the baseline continuation from the same state (the flow as the
+  paired mean over the sensor intervals, the tracks as the stitched track means), both over
+  t ≥ :data:`WINDOW_FROM_S`; its prediction is the roll-test set's calibrated value over three fills
+  (``assets/seed_study/table.json``, σ_ref its prediction σ) plus the emulated shift;
+* the beaker's bulk density and the repose pot's angle, each run at every design point (absolute values).
+
+Emulator: one :class:`sweeps.studies.gp_surface.GPSurface` per row over the five parameters scaled to
+[−1, 1] by their priors (a plane plus an ARD squared-exponential process with a learned nugget).
+
+Posterior over the uniform priors (:data:`sweeps.studies.joint.PRIORS`), on a scrambled Sobol sample of
+:data:`POSTERIOR_SAMPLES` points, with the Gaussian likelihood
+
+    −2 ln L(θ) = Σ_rows (m_r − μ_r(θ))² / s_r²(θ) + ln s_r²(θ),
+    s_r² = σ_meas,r² + σ_ref,r² + v_emu,r(θ)  (rig rows),   σ_meas,r² + σ_noise,r² + v_emu,r(θ)  (material rows)
+
+(σ_noise the nugget: one pot or beaker is one realisation). The best point is the sample of highest
+posterior weight; χ² there is Σ z² with z = (μ_r − m_r)/s_r over the rig's five rows and over all seven.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from sweeps.studies import joint
+
+ROWS = ("mass_flow", "v_a_wall", "v_b_wall", "v_c_wall", "v_d_wall", "bulk_density", "repose_angle")
+RIG_ROWS = ROWS[:5]
+#: the first 0.15 s of a continuation (3 sensor intervals) is its transient from the baseline's state
+WINDOW_FROM_S = joint.T_STATE + 0.15
+POSTERIOR_SAMPLES = 2**15
+GROUPS = {"glass": ("glass_mu_s", "glass_mu_r"), "particle-particle": ("pp_mu_s", "pp_mu_r"),
+          "steel": ("steel_mu_s",)}
+
+
+def scaled(points: list[dict[str, float]]) -> np.ndarray:
+    """Parameters scaled to [−1, 1] by their prior ranges."""
+    lo = np.array([v[0] for v in joint.PRIORS.values()])
+    hi = np.array([v[1] for v in joint.PRIORS.values()])
+    x = np.array([[p[k] for k in joint.PRIORS] for p in points], float)
+    return 2 * (x - lo) / (hi - lo) - 1
+
+
+def collect(root: Path, lag_s: float = 0.1) -> dict:
+    """Every finished run's observables (module doc), by point name."""
+    from sweeps.studies.continuations import paired
+    from sweeps.studies.seed_study import run_tracks
+
+    root = Path(root)
+    pts = joint.points()
+    base = root / "runs" / "base"
+    done = [n for n in pts if (root / "runs" / n / "summary.json").exists()]
+    cmp = paired(WINDOW_FROM_S, base / "timeseries.csv", [root / "runs" / n / "timeseries.csv" for n in done])
+    tr = {n: run_tracks(root / "runs" / n, lag_s=lag_s, t_from=WINDOW_FROM_S) for n in done}
+    out = {}
+    for n in pts:
+        row: dict = {"params": pts[n]}
+        if n in done:
+            c = cmp["candidates"][str(root / "runs" / n / "timeseries.csv")]
+            row["intervals"] = c["intervals"]
+            row["mass_flow_gps"] = c["means"]["mass_flow_gps"]
+            row["mass_flow_shift"] = c["paired_difference"]["mass_flow_gps"]
+            row["flow_sample_sd"] = float(np.std(_flow(root / "runs" / n), ddof=1))
+            row["tracks_mm_s"] = {a: g["stitched"]["v_mean_mm_s"] for a, g in tr[n]["gaps"].items()}
+            row["track_sd_mm_s"] = {a: g["stitched"]["v_sd_mm_s"] for a, g in tr[n]["gaps"].items()}
+        mat = root / "materials" / f"{n}.json"
+        if mat.exists():
+            m = json.loads(mat.read_text())
+            row["repose_deg"], row["bulk_density"] = m["repose_deg"], m["beaker"]["bulk_density"]
+        out[n] = row
+    for n in done:
+        out[n]["track_shift"] = {a: out[n]["tracks_mm_s"][a] - out["base"]["tracks_mm_s"][a] for a in "abcd"}
+    return out
+
+
+def _flow(run: Path) -> np.ndarray:
+    from sweeps.studies.continuations import read_series
+
+    return read_series(run / "timeseries.csv", WINDOW_FROM_S)["mass_flow_gps"]
+
+
+def reference(table_rows: list[dict], case: str = "tdem calibrated") -> dict[str, tuple[float, float]]:
+    """The roll-test set's calibrated prediction of the rig's rows: (value, σ_pred), tracks where given."""
+    rows = {r["name"]: r for r in table_rows}
+    out = {}
+    for name in RIG_ROWS:
+        entries = rows[name]["cases"][case]
+        e = next((x for x in entries if x["kind"] == "tracks"), entries[0])
+        out[name] = (e["value"], e["sigma_pred"])
+    return out
+
+
+def measured(mset) -> dict[str, tuple[float, float]]:
+    """The seven rows' measurements (value, σ), the angle in degrees."""
+    out = {}
+    for name in ROWS:
+        o = mset[name]
+        v, s = float(o.value), float(o.uncertainty)
+        out[name] = (math.degrees(v), math.degrees(s)) if name == "repose_angle" and v < 1.0 else (v, s)
+    return out
+
+
+def targets(data: dict) -> dict[str, tuple[list[str], np.ndarray]]:
+    """Per row: the points that give it and their values (shifts for the rig's rows)."""
+    out = {}
+    for row in ROWS:
+        names = [n for n, r in data.items() if _has(r, row)]
+        out[row] = (names, np.array([_value(data[n], row) for n in names], float))
+    return out
+
+
+def _value(r: dict, row: str) -> float:
+    if row == "mass_flow":
+        return r["mass_flow_shift"][0]
+    if row in ("bulk_density", "repose_angle"):
+        return r["bulk_density" if row == "bulk_density" else "repose_deg"]
+    return r["track_shift"][row[2]]
+
+
+def _has(r: dict, row: str) -> bool:
+    return ("bulk_density" in r) if row in ("bulk_density", "repose_angle") else ("track_shift" in r)
+
+
+def emulators(data: dict) -> dict:
+    """One GP surface per row over the points that give it."""
+    from sweeps.studies.gp_surface import GPSurface
+
+    out = {}
+    for row, (names, y) in targets(data).items():
+        x = scaled([data[n]["params"] for n in names])
+        out[row] = GPSurface(x, y, replicate=np.array([n == "base" for n in names]))
+    return out
+
+
+def predict(emus: dict, ref: dict, theta: np.ndarray) -> tuple[dict, dict]:
+    """Per row, the predicted mean and the prediction variance (reference or nugget ⊕ emulator) at scaled θ."""
+    mean, var = {}, {}
+    for row, e in emus.items():
+        m, v = e.predict(theta)
+        if row in RIG_ROWS:
+            mean[row], var[row] = ref[row][0] + m, ref[row][1] ** 2 + v
+        else:
+            mean[row], var[row] = m, e.noise_var + v
+    return mean, var
+
+
+def posterior(emus: dict, ref: dict, meas: dict, rows=ROWS, fixed: dict | None = None,
+              n: int = POSTERIOR_SAMPLES, seed: int = 0) -> dict:
+    """Posterior weights on a Sobol sample of the priors (``fixed``: parameters held at a value)."""
+    from scipy.stats import qmc
+
+    names = list(joint.PRIORS)
+    u = qmc.Sobol(d=len(names), scramble=True, seed=seed).random(n)
+    theta = 2 * u - 1
+    for k, v in (fixed or {}).items():
+        lo, hi, _ = joint.PRIORS[k]
+        theta[:, names.index(k)] = 2 * (v - lo) / (hi - lo) - 1
+    mean, var = predict(emus, ref, theta)
+    m2 = np.zeros(n)
+    for r in rows:
+        s2 = var[r] + meas[r][1] ** 2
+        m2 += (meas[r][0] - mean[r]) ** 2 / s2 + np.log(s2)
+    w = np.exp(-0.5 * (m2 - m2.min()))
+    w /= w.sum()
+    return {"theta": theta, "weights": w, "mean": mean, "var": var, "m2": m2, "rows": list(rows)}
+
+
+def unscale(theta: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: lo + (hi - lo) * (theta[..., i] + 1) / 2 for i, (k, (lo, hi, _)) in enumerate(joint.PRIORS.items())}
+
+
+def _quantile(x: np.ndarray, w: np.ndarray, q: float) -> float:
+    i = np.argsort(x)
+    c = np.cumsum(w[i])
+    return float(x[i][np.searchsorted(c, q)])
+
+
+def summarise(post: dict, meas: dict) -> dict:
+    """Parameter means, 90 % intervals and the best point; the table at the best point and the
+    posterior-predictive mean and sd of every row; χ² over the rig's rows and all rows at the best point."""
+    w, th = post["weights"], post["theta"]
+    p = unscale(th)
+    best = int(np.argmax(w))
+    params = {k: {"mean": float(w @ v), "sd": float(math.sqrt(max(w @ v**2 - (w @ v) ** 2, 0.0))),
+                  "q05": _quantile(v, w, 0.05), "q95": _quantile(v, w, 0.95), "best": float(v[best])}
+              for k, v in p.items()}
+    table = {}
+    for r in ROWS:
+        m, v = post["mean"][r], post["var"][r]
+        pm = float(w @ m)
+        psd = math.sqrt(max(float(w @ (v + m**2)) - pm**2, 0.0))
+        s = math.sqrt(v[best] + meas[r][1] ** 2)
+        table[r] = {"measured": meas[r], "best": float(m[best]), "best_sigma_pred": float(math.sqrt(v[best])),
+                    "z_best": float((m[best] - meas[r][0]) / s), "predictive_mean": pm, "predictive_sd": psd,
+                    "z_predictive": float((pm - meas[r][0]) / math.hypot(psd, meas[r][1]))}
+    chi2 = {"rig": float(sum(table[r]["z_best"] ** 2 for r in RIG_ROWS)),
+            "all": float(sum(table[r]["z_best"] ** 2 for r in ROWS))}
+    ess = float(1.0 / np.sum(w**2))
+    return {"rows": post["rows"], "params": params, "table": table, "chi2_best": chi2,
+            "effective_samples": ess}
+
+
+def group_gain(emus: dict, ref: dict, meas: dict) -> dict:
+    """χ² over the rig's rows at the best point when only one parameter group varies (others at the
+    roll-test set's values), against the roll-test set itself."""
+    out = {}
+    base = {k: v for k, v in joint.BASELINE.items()}
+    for g, members in GROUPS.items():
+        fixed = {k: v for k, v in base.items() if k not in members}
+        post = posterior(emus, ref, meas, rows=RIG_ROWS, fixed=fixed)
+        s = summarise(post, meas)
+        out[g] = {"chi2_rig": s["chi2_best"]["rig"], "best": {k: s["params"][k]["best"] for k in members}}
+    return out
