@@ -219,3 +219,105 @@ def group_gain(emus: dict, ref: dict, meas: dict) -> dict:
         s = summarise(post, meas)
         out[g] = {"chi2_rig": s["chi2_best"]["rig"], "best": {k: s["params"][k]["best"] for k in members}}
     return out
+
+
+def baseline_chi2(emus: dict, ref: dict, meas: dict) -> dict:
+    """χ² of the roll-test set itself through the emulators (rig rows and all rows), the check against 63.6."""
+    post = posterior(emus, ref, meas, n=1, fixed=dict(joint.BASELINE))
+    z = {r: float((post["mean"][r][0] - meas[r][0]) / math.sqrt(post["var"][r][0] + meas[r][1] ** 2)) for r in ROWS}
+    return {"rig": sum(z[r] ** 2 for r in RIG_ROWS), "all": sum(v * v for v in z.values()), "z": z}
+
+
+def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json")) -> dict:
+    """The campaign's result: data, emulators' summaries, the posterior over all rows and over the rig's
+    rows alone, each group's gain, and the roll-test set's χ² through the emulators."""
+    from sweeps.studies.data import load_measurements
+
+    data = collect(root)
+    ref = reference(json.loads(Path(table_json).read_text()))
+    meas = measured(load_measurements("seed_experiment"))
+    emus = emulators(data)
+    out = {"data": data, "reference": ref, "measured": meas,
+           "emulators": {r: e.summary() for r, e in emus.items()},
+           "roll_test_set": baseline_chi2(emus, ref, meas),
+           "all_rows": summarise(posterior(emus, ref, meas), meas),
+           "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
+           "groups": group_gain(emus, ref, meas)}
+    return out
+
+
+def plot(result: dict, fig_dir: Path) -> list[Path]:
+    """The posterior's marginals (all rows, rig rows) and the z of every row for the roll-test set, the best
+    point and the posterior predictive."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, axes = plt.subplots(1, len(joint.PRIORS), figsize=(3.0 * len(joint.PRIORS), 2.6))
+    for ax, k in zip(axes, joint.PRIORS, strict=True):
+        lo, hi, _ = joint.PRIORS[k]
+        for key, colour in (("all_rows", "C0"), ("rig_rows", "C1")):
+            q = result[key]["params"][k]
+            ax.errorbar([q["mean"]], [0.6 if key == "all_rows" else 0.4],
+                        xerr=[[q["mean"] - q["q05"]], [q["q95"] - q["mean"]]], fmt="o", color=colour,
+                        label="all seven rows" if key == "all_rows" else "rig rows only")
+            ax.plot([q["best"]], [0.6 if key == "all_rows" else 0.4], "x", color="k")
+        ax.axvline(joint.BASELINE[k], color="0.5", ls=":", label="roll-test set")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(0, 1)
+        ax.set_yticks([])
+        ax.set_xlabel(k)
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.suptitle("posterior mean and 90 % interval (x: best point)", fontsize=9)
+    fig.tight_layout()
+    paths.append(fig_dir / "seed_joint_posterior.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    x = np.arange(len(ROWS))
+    tab = result["all_rows"]["table"]
+    ax.bar(x - 0.25, [result["roll_test_set"]["z"][r] for r in ROWS], 0.25, label="roll-test set")
+    ax.bar(x, [tab[r]["z_best"] for r in ROWS], 0.25, label="best point")
+    ax.bar(x + 0.25, [tab[r]["z_predictive"] for r in ROWS], 0.25, label="posterior predictive")
+    ax.axhspan(-2, 2, color="0.9", zorder=0)
+    ax.set_xticks(x, [r.replace("_wall", "") for r in ROWS], fontsize=8)
+    ax.set_ylabel("z = (pred − meas)/σ")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(fig_dir / "seed_joint_z.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths
+
+
+def main(argv=None) -> None:
+    """``ROOT OUT_JSON [FIG_DIR]``: analyse the campaign in ROOT (``python -m sweeps.studies.joint_fit``)."""
+    import sys
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) < 2:
+        raise SystemExit(main.__doc__)
+    res = analyse(Path(argv[0]))
+    out = Path(argv[1])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=2, default=float))
+    if len(argv) > 2:
+        plot(res, Path(argv[2]))
+    for key in ("all_rows", "rig_rows"):
+        s = res[key]
+        print(key, "chi2 at best", s["chi2_best"], "ESS", round(s["effective_samples"], 1))
+        for k, q in s["params"].items():
+            print(f"  {k}: mean {q['mean']:.4f} 90% [{q['q05']:.4f}, {q['q95']:.4f}] best {q['best']:.4f}")
+        for r, t in s["table"].items():
+            print(f"  {r}: meas {t['measured'][0]:.2f} best {t['best']:.2f} (z {t['z_best']:+.2f}) "
+                  f"pred {t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f}")
+    print("roll-test set chi2 via emulators", res["roll_test_set"]["rig"], res["roll_test_set"]["all"])
+    print("groups", res["groups"])
+
+
+if __name__ == "__main__":
+    main()

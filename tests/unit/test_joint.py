@@ -106,3 +106,17 @@ def test_posterior_recovers_a_known_point():
     z2 = sum((far["mean"][r][0] - meas[r][0]) ** 2 / (far["var"][r][0] + meas[r][1] ** 2) for r in joint_fit.ROWS)
     assert z2 > 10 * s["chi2_best"]["all"]
     assert math.isfinite(s["effective_samples"])
+
+
+def test_the_roll_test_set_scores_its_reference(tmp_path):
+    """Through the emulators, the roll-test set's rig rows are its calibrated values (its shift is zero)."""
+    truth = dict(joint.BASELINE)
+    data, ref, meas = _fake(truth, noise=0.2, seed=4)
+    emus = joint_fit.emulators(data)
+    b = joint_fit.baseline_chi2(emus, ref, meas)
+    for r in joint_fit.RIG_ROWS:  # the measurement is the truth, the reference is exact: z ≈ 0
+        assert abs(b["z"][r]) < 1.5, (r, b["z"][r])
+    res = {"roll_test_set": b, "all_rows": joint_fit.summarise(joint_fit.posterior(emus, ref, meas, n=512), meas)}
+    res["rig_rows"] = res["all_rows"]
+    paths = joint_fit.plot(res, tmp_path)
+    assert all(p.stat().st_size > 5000 for p in paths)
