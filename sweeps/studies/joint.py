@@ -31,7 +31,11 @@ campaign resumes where it stopped (``python -m sweeps.studies.joint run ROOT``):
    continued 0.6 s from the same state with tracks recorded;
 4. ``mat_p00`` …: the repose pot and the beaker at each design point (``experiments``; pot diameter and
    pouring as in docs/seed_study.md, stated as fixed), and ``mat_base`` at the roll-test set;
-5. ``layout_gap25``: a fresh fill with the lower pair 2.5 d from the side walls, roll-test set.
+5. ``layout_gap25``: a fresh fill with the lower pair 2.5 d from the side walls, roll-test set;
+6. once the analysis (:mod:`sweeps.studies.joint_fit`) has written ``best.json``: ``best``, the best point
+   continued from the same state (the emulator's prediction checked by a run it has not seen),
+   ``mat_best``, and fresh fills at the best point (seeds :data:`CHECK_SEEDS`) for the flow's spread between
+   fills and the rig's bulk density.
 """
 
 from __future__ import annotations
@@ -65,6 +69,8 @@ T_STATE = 1.6
 CONTINUE_S = 0.6
 #: the lower pair's centres for a side-wall gap of 2.5 d (10 mm) with tubes of radius 25.4 mm
 LAYOUTS = {"gap25": {"lower_x_mm": (35.4, 164.6)}}
+#: fresh fills at the analysis' best point (its flow spread between fills and its bulk density)
+CHECK_SEEDS = (22, 23)
 
 
 def design(n: int = DESIGN_POINTS, seed: int = DESIGN_SEED) -> list[dict[str, float]]:
@@ -128,10 +134,13 @@ class Job:
     resume_dir: Path | None = None
 
 
-def points() -> dict[str, dict[str, float]]:
-    """The campaign's parameter points by name: ``base`` and the design's ``p00`` …"""
+def points(root: Path | None = None) -> dict[str, dict[str, float]]:
+    """The campaign's parameter points by name: ``base``, the design's ``p00`` … and, once the analysis has
+    written ``root/best.json``, ``best``."""
     out = {"base": dict(BASELINE)}
     out.update({f"p{i:02d}": p for i, p in enumerate(design())})
+    if root is not None and (Path(root) / "best.json").exists():
+        out["best"] = json.loads((Path(root) / "best.json").read_text())["params"]
     return out
 
 
@@ -139,7 +148,7 @@ def write_configs(root: Path) -> None:
     """Every run config and ``design.json`` under ``root`` (written once; kept if present)."""
     root.mkdir(parents=True, exist_ok=True)
     (root / "configs").mkdir(exist_ok=True)
-    pts = points()
+    pts = points(root)
     (root / "design.json").write_text(json.dumps({"priors": {k: v[:2] for k, v in PRIORS.items()},
                                                   "fixed": {"particle_steel.rolling_friction": STEEL_MU_R},
                                                   "fill_seed": FILL_SEED, "design_seed": DESIGN_SEED,
@@ -155,6 +164,10 @@ def write_configs(root: Path) -> None:
         g.write_text(layout_geometry(name))
         lay = dict(run, geometry=str(g), discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6))
         (root / f"configs/layout_{name}.toml").write_text(_toml(lay, model_of(BASELINE), OUTPUT))
+    if "best" in pts:
+        for seed in CHECK_SEEDS:
+            fresh = dict(run, seed=seed, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6))
+            (root / f"configs/best_fill_s{seed}.toml").write_text(_toml(fresh, model_of(pts["best"]), OUTPUT))
 
 
 def jobs(root: Path) -> list[Job]:
@@ -163,7 +176,7 @@ def jobs(root: Path) -> list[Job]:
     tdem = [str(Path(py).parent / "tdem")]
     out = [Job("fill", (*tdem, "run", "-c", str(root / "configs/fill.toml"), "--out", str(runs / "fill"), "--quiet"),
                root / "state.npz", resume_dir=runs / "fill")]
-    pts = points()
+    pts = points(root)
     for name in pts:
         out.append(Job(name, (*tdem, "run", "-c", str(root / f"configs/{name}.toml"), "--out", str(runs / name),
                               "--quiet"), runs / name / "summary.json", after=("fill",), resume_dir=runs / name))
@@ -174,6 +187,11 @@ def jobs(root: Path) -> list[Job]:
         out.append(Job(f"layout_{name}", (*tdem, "run", "-c", str(root / f"configs/layout_{name}.toml"), "--out",
                                           str(runs / f"layout_{name}"), "--quiet"),
                        runs / f"layout_{name}" / "summary.json", resume_dir=runs / f"layout_{name}"))
+    if "best" in pts:
+        for seed in CHECK_SEEDS:
+            name = f"best_fill_s{seed}"
+            out.append(Job(name, (*tdem, "run", "-c", str(root / f"configs/{name}.toml"), "--out", str(runs / name),
+                                  "--quiet"), runs / name / "summary.json", resume_dir=runs / name))
     return out
 
 
@@ -191,15 +209,18 @@ def argv_of(job: Job) -> tuple[str, ...]:
     return job.argv
 
 
-def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=print) -> None:
+def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=print,
+             only: list[str] | None = None) -> None:
     """Run every job not yet done, ``workers`` at a time, each as a process with its log in ``root/logs``.
 
     A job starts when the jobs it waits for are done; a job that fails is logged and not retried in this
     call (its partial output stays, and the next call resumes it).
     """
-    write_configs(root) if not (root / "design.json").exists() else None
+    write_configs(root)
     (root / "logs").mkdir(exist_ok=True)
-    todo = [j for j in _order(jobs(root), first) if not j.done.exists()]
+    by_name = {j.name: j for j in jobs(root)}
+    todo = [j for j in _order(list(by_name.values()), first)
+            if not j.done.exists() and (only is None or j.name in only)]
     running: dict[str, tuple[subprocess.Popen, Job, float]] = {}
     failed: set[str] = set()
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -216,7 +237,7 @@ def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=p
                 f"in {time.time() - t0:.0f} s")
         blocked = {j.name for j in todo if any(a in failed for a in j.after)}
         todo = [j for j in todo if j.name not in blocked]
-        ready = [j for j in todo if all(not any(t.name == a for t in todo) and a not in running for a in j.after)]
+        ready = [j for j in todo if all(by_name[a].done.exists() for a in j.after)]
         while ready and len(running) < workers:
             job = ready.pop(0)
             todo.remove(job)
@@ -234,7 +255,7 @@ def materials(root: Path, name: str) -> dict:
     from sweeps.studies.seed_study import beaker_check, repose_deg
 
     mset = load_measurements("seed_experiment")
-    model = model_of(points()[name])
+    model = model_of(points(root)[name])
     deg, wall_s = repose_deg(model, mset, "full", 0)
     res = {"point": name, "repose_deg": deg, "repose_wall_s": wall_s, "beaker": beaker_check(model, mset)}
     path = root / "materials" / f"{name}.json"
@@ -244,7 +265,7 @@ def materials(root: Path, name: str) -> dict:
 
 
 def main(argv=None) -> None:
-    """``run ROOT [--workers N] [--first a,b]`` | ``materials ROOT NAME`` | ``configs ROOT``."""
+    """``run ROOT [--workers N] [--first a,b] [--only a,b]`` | ``materials ROOT NAME`` | ``configs ROOT``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) < 2 or argv[0] not in ("run", "materials", "configs"):
         raise SystemExit(main.__doc__)
@@ -256,7 +277,8 @@ def main(argv=None) -> None:
     else:
         workers = int(argv[argv.index("--workers") + 1]) if "--workers" in argv else 2
         first = argv[argv.index("--first") + 1].split(",") if "--first" in argv else None
-        campaign(root, workers, first)
+        only = argv[argv.index("--only") + 1].split(",") if "--only" in argv else None
+        campaign(root, workers, first, only=only)
 
 
 if __name__ == "__main__":
