@@ -25,7 +25,7 @@ The campaign (:func:`jobs`), each job a command with its output as the mark of b
 campaign resumes where it stopped (``python -m sweeps.studies.joint run ROOT``):
 
 1. ``fill``: a fresh fill of the roll-test set (seed :data:`FILL_SEED`) discharged to t = 1.6 s; its end
-   state is copied to ``state.npz``, the start of every contact continuation;
+   state and config are copied to ``state/``, the start of every contact continuation;
 2. ``base``: the same state continued 0.6 s with the roll-test set (the paired baseline);
 3. ``p00`` … : the design points (a scrambled Sobol sequence over the five contact parameters), each
    continued 0.6 s from the same state with tracks recorded;
@@ -156,7 +156,7 @@ def write_configs(root: Path) -> None:
     run = {"geometry": "seed", "seed": FILL_SEED, "execution": "serial", "settle_s": SETTLE_S,
            "discharge_s": round(T_STATE - SETTLE_S, 6)}
     (root / "configs/fill.toml").write_text(_toml(run, model_of(BASELINE), OUTPUT))
-    cont = dict(run, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6), start_from=str(root / "state.npz"))
+    cont = dict(run, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6), start_from=str(root / "state" / "checkpoint.npz"))
     for name, p in pts.items():
         (root / f"configs/{name}.toml").write_text(_toml(cont, model_of(p), OUTPUT))
     for name in LAYOUTS:
@@ -175,7 +175,7 @@ def jobs(root: Path) -> list[Job]:
     py, runs = sys.executable, root / "runs"
     tdem = [str(Path(py).parent / "tdem")]
     out = [Job("fill", (*tdem, "run", "-c", str(root / "configs/fill.toml"), "--out", str(runs / "fill"), "--quiet"),
-               root / "state.npz", resume_dir=runs / "fill")]
+               root / "state" / "checkpoint.npz", resume_dir=runs / "fill")]
     pts = points(root)
     for name in pts:
         out.append(Job(name, (*tdem, "run", "-c", str(root / f"configs/{name}.toml"), "--out", str(runs / name),
@@ -209,6 +209,14 @@ def argv_of(job: Job) -> tuple[str, ...]:
     return job.argv
 
 
+def keep_state(root: Path) -> None:
+    """Copy the fill's end state and its config to ``root/state``, the start of every continuation (a
+    later resume of the fill would move its own checkpoint on)."""
+    (root / "state").mkdir(exist_ok=True)
+    shutil.copyfile(root / "runs/fill/config.toml", root / "state/config.toml")
+    shutil.copyfile(root / "runs/fill/checkpoint.npz", root / "state/checkpoint.npz")
+
+
 def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=print,
              only: list[str] | None = None) -> None:
     """Run every job not yet done, ``workers`` at a time, each as a process with its log in ``root/logs``.
@@ -230,7 +238,7 @@ def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=p
                 continue
             del running[name]
             if name == "fill" and proc.returncode == 0:
-                shutil.copyfile(root / "runs/fill/checkpoint.npz", root / "state.npz")
+                keep_state(root)
             ok = proc.returncode == 0 and job.done.exists()
             failed |= set() if ok else {name}
             log(f"{time.strftime('%H:%M:%S')} {name}: {'done' if ok else f'FAILED rc {proc.returncode}'} "

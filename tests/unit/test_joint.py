@@ -34,7 +34,7 @@ def test_configs_load_and_set_the_stated_parameters(tmp_path):
     assert cfg.run.settle_s + cfg.run.discharge_s == pytest.approx(joint.T_STATE + joint.CONTINUE_S)
     fill = load_config(tmp_path / "configs" / "fill.toml")
     assert fill.run.settle_s + fill.run.discharge_s == pytest.approx(joint.T_STATE)
-    assert fill.run.start_from is None and cfg.run.start_from.endswith("state.npz")
+    assert fill.run.start_from is None and cfg.run.start_from.endswith("state/checkpoint.npz")
 
 
 def test_layout_moves_only_the_lower_pair(tmp_path):
