@@ -81,6 +81,40 @@ def collect(root: Path, lag_s: float = 0.1) -> dict:
     return out
 
 
+#: continuations of fill 13 (docs/seed_study.md, step 4): their paired shifts, scored like the campaign's
+ARCHIVED_CONTINUATIONS = "assets/seed_study/continued/s13_t2.65.json"
+#: material tests run before the campaign with the same procedure and seed (μs, μr between particles)
+ARCHIVED_MATERIALS = ("assets/seed_study/pp_rolling_full.json", "assets/seed_study/pp_rolling_full_mus0.1.json")
+_KEY_OF = {v[2]: k for k, v in joint.PRIORS.items()}
+
+
+def archived(assets: Path = Path(".")) -> dict:
+    """The nodes of earlier runs: fill 13's continuations (one or two parameters changed from the roll-test
+    set, window t ≥ 2.65 s of a 0.6 s continuation, as the campaign's) and the particle–particle scans of the
+    repose pot and the beaker (glass and steel at the roll-test set)."""
+    from sweeps.config import load_config
+
+    out = {}
+    cont = json.loads((assets / ARCHIVED_CONTINUATIONS).read_text())
+    for name, c in cont["candidates"].items():
+        cfg = load_config(assets / f"assets/seed_study/continued/config_{name}_s13.toml").to_dict()["model"]
+        params = dict(joint.BASELINE)
+        for key in c["changes"]:
+            pair, k = key.split(".")
+            params[_KEY_OF[key]] = float(cfg[pair][k])
+        sh = c["shift"]
+        out[f"s13_{name}"] = {"params": params, "source": ARCHIVED_CONTINUATIONS,
+                              "mass_flow_shift": (sh["mass_flow"], c["box_paired_difference"]["mass_flow_gps"][1]),
+                              "track_shift": {a: sh[f"v_{a}_wall"] for a in "abcd"}}
+    for path in ARCHIVED_MATERIALS:
+        for r in json.loads((assets / path).read_text())["runs"]:
+            params = dict(joint.BASELINE, pp_mu_r=float(r["mu_r_pp"]), pp_mu_s=float(r.get("mu_s_pp", 0.268)))
+            name = f"mat_pp_{params['pp_mu_s']:.3f}_{params['pp_mu_r']:.4f}"
+            out[name] = {"params": params, "source": path, "repose_deg": r["repose_deg"],
+                         "bulk_density": r["beaker"]["bulk_density"]}
+    return out
+
+
 def _flow(run: Path) -> np.ndarray:
     from sweeps.studies.continuations import read_series
 
@@ -228,21 +262,28 @@ def baseline_chi2(emus: dict, ref: dict, meas: dict) -> dict:
     return {"rig": sum(z[r] ** 2 for r in RIG_ROWS), "all": sum(v * v for v in z.values()), "z": z}
 
 
-def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json")) -> dict:
+def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"), with_archive: bool = True) -> dict:
     """The campaign's result: data, emulators' summaries, the posterior over all rows and over the rig's
-    rows alone, each group's gain, and the roll-test set's χ² through the emulators."""
+    rows alone, each group's gain, and the roll-test set's χ² through the emulators. ``with_archive`` adds
+    the earlier runs' nodes (:func:`archived`); the posterior without them is reported beside."""
     from sweeps.studies.data import load_measurements
 
     data = collect(root)
+    data.pop("best", None)  # the check run is not a node
     ref = reference(json.loads(Path(table_json).read_text()))
     meas = measured(load_measurements("seed_experiment"))
-    emus = emulators(data)
-    out = {"data": data, "reference": ref, "measured": meas,
+    nodes = {**data, **archived()} if with_archive else data
+    emus = emulators(nodes)
+    out = {"data": nodes, "reference": ref, "measured": meas,
            "emulators": {r: e.summary() for r, e in emus.items()},
            "roll_test_set": baseline_chi2(emus, ref, meas),
            "all_rows": summarise(posterior(emus, ref, meas), meas),
            "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
            "groups": group_gain(emus, ref, meas)}
+    if with_archive:
+        plain = emulators(data)
+        out["campaign_only"] = {"all_rows": summarise(posterior(plain, ref, meas), meas),
+                                "rig_rows": summarise(posterior(plain, ref, meas, rows=RIG_ROWS), meas)}
     return out
 
 
