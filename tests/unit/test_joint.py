@@ -120,3 +120,17 @@ def test_the_roll_test_set_scores_its_reference(tmp_path):
     res["rig_rows"] = res["all_rows"]
     paths = joint_fit.plot(res, tmp_path)
     assert all(p.stat().st_size > 5000 for p in paths)
+
+
+def test_archived_nodes_change_only_what_their_configs_name():
+    nodes = joint_fit.archived()
+    steel = nodes["s13_steel045"]["params"]
+    assert steel["steel_mu_s"] == pytest.approx(0.45)
+    assert {k: v for k, v in steel.items() if k != "steel_mu_s"} == {
+        k: v for k, v in joint.BASELINE.items() if k != "steel_mu_s"}
+    both = nodes["s13_calmat"]["params"]
+    assert (both["pp_mu_s"], both["pp_mu_r"]) == pytest.approx((0.10, 0.003))
+    assert nodes["mat_pp_0.100_0.0030"]["repose_deg"] == pytest.approx(17.0, abs=0.01)
+    for n in nodes.values():  # every node lies inside the priors
+        for k, (lo, hi, _) in joint.PRIORS.items():
+            assert lo <= n["params"][k] <= hi, (k, n["params"][k])
