@@ -69,6 +69,7 @@ def collect(root: Path, lag_s: float = 0.1) -> dict:
             row["mass_flow_gps"] = c["means"]["mass_flow_gps"]
             row["mass_flow_shift"] = c["paired_difference"]["mass_flow_gps"]
             row["flow_sample_sd"] = float(np.std(_flow(root / "runs" / n), ddof=1))
+            row["stagnant_fraction"] = _stagnant(root / "runs" / n)
             row["tracks_mm_s"] = {a: g["stitched"]["v_mean_mm_s"] for a, g in tr[n]["gaps"].items()}
             row["track_sd_mm_s"] = {a: g["stitched"]["v_sd_mm_s"] for a, g in tr[n]["gaps"].items()}
         mat = root / "materials" / f"{n}.json"
@@ -113,6 +114,27 @@ def archived(assets: Path = Path(".")) -> dict:
             out[name] = {"params": params, "source": path, "repose_deg": r["repose_deg"],
                          "bulk_density": r["beaker"]["bulk_density"]}
     return out
+
+
+def _stagnant(run: Path) -> dict:
+    """Mean and largest share of the glass layer standing still (sensor intervals at t ≥ the window)."""
+    import csv
+
+    with (run / "timeseries.csv").open() as fh:
+        v = [float(r["stagnant_fraction"]) for r in csv.DictReader(fh) if float(r["t_s"]) >= WINDOW_FROM_S - 1e-9]
+    return {"mean": float(np.mean(v)), "max": float(np.max(v))}
+
+
+def arching(data: dict) -> dict:
+    """Intermittency against the particle–particle rolling resistance over the campaign's continuations:
+    each run's sd of the 0.05 s flow samples and its largest stagnant share, with Spearman's ρ."""
+    from scipy.stats import spearmanr
+
+    runs = [(r["params"]["pp_mu_r"], r["flow_sample_sd"], r["stagnant_fraction"]["max"])
+            for r in data.values() if "flow_sample_sd" in r]
+    x, sd, stag = (np.array(c) for c in zip(*runs, strict=True))
+    return {"runs": len(runs), "pp_mu_r": x.tolist(), "flow_sample_sd": sd.tolist(), "stagnant_max": stag.tolist(),
+            "spearman_sd": float(spearmanr(x, sd).statistic), "spearman_stagnant": float(spearmanr(x, stag).statistic)}
 
 
 def _flow(run: Path) -> np.ndarray:
@@ -279,7 +301,7 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
            "roll_test_set": baseline_chi2(emus, ref, meas),
            "all_rows": summarise(posterior(emus, ref, meas), meas),
            "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
-           "groups": group_gain(emus, ref, meas)}
+           "groups": group_gain(emus, ref, meas), "arching": arching(data)}
     if with_archive:
         plain = emulators(data)
         out["campaign_only"] = {"all_rows": summarise(posterior(plain, ref, meas), meas),
