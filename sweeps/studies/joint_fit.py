@@ -303,9 +303,90 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
            "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
            "groups": group_gain(emus, ref, meas), "arching": arching(data)}
     if with_archive:
-        plain = emulators(data)
-        out["campaign_only"] = {"all_rows": summarise(posterior(plain, ref, meas), meas),
-                                "rig_rows": summarise(posterior(plain, ref, meas, rows=RIG_ROWS), meas)}
+        try:
+            plain = emulators(data)
+        except ValueError as e:  # too few campaign nodes yet for a surface of their own
+            out["campaign_only"] = {"error": str(e)}
+        else:
+            out["campaign_only"] = {"all_rows": summarise(posterior(plain, ref, meas), meas),
+                                    "rig_rows": summarise(posterior(plain, ref, meas, rows=RIG_ROWS), meas)}
+    return out
+
+
+#: the fresh fills' window, as the roll-test set's fills (docs/seed_study.md): 1 s after the opening
+FRESH_FROM_S = 1.5
+
+
+def check(root: Path, result: dict, lag_s: float = 0.1) -> dict:
+    """The best point as run, against its emulated prediction and the measurements.
+
+    * ``continued``: the best point continued from the campaign's state: its paired shifts added to the
+      reference, z with σ_meas ⊕ σ_ref (no emulator term), beside the emulator's prediction there;
+    * ``materials``: the pot and the beaker at the best point, z with σ_meas ⊕ the nugget's sd;
+    * ``fresh``: the fresh fills at the best point (t ≥ :data:`FRESH_FROM_S`): each fill's mass flow, tracks
+      and bulk density after the fill; their mean and the spread between fills; z of the mean with
+      σ_pred = sd/√n (⊕ the one-track sd for the tracks, as the headline table).
+    χ² over the rig's rows and over all rows is given for the continued and the fresh runs (materials rows
+    from ``materials`` in both).
+    """
+    from sweeps.studies.continuations import paired
+    from sweeps.studies.seed_study import run_tracks, window_summary
+
+    root = Path(root)
+    meas = {k: tuple(v) for k, v in result["measured"].items()}
+    ref = {k: tuple(v) for k, v in result["reference"].items()}
+    emu = result["all_rows"]["table"]
+    out: dict = {}
+    runs = root / "runs"
+    if (runs / "best" / "summary.json").exists():
+        cmp = paired(WINDOW_FROM_S, runs / "base" / "timeseries.csv", [runs / "best" / "timeseries.csv"])
+        c = cmp["candidates"][str(runs / "best" / "timeseries.csv")]
+        tb = run_tracks(runs / "base", lag_s=lag_s, t_from=WINDOW_FROM_S)["gaps"]
+        tc = run_tracks(runs / "best", lag_s=lag_s, t_from=WINDOW_FROM_S)["gaps"]
+        shift = {"mass_flow": c["paired_difference"]["mass_flow_gps"][0]}
+        shift.update({f"v_{a}_wall": tc[a]["stitched"]["v_mean_mm_s"] - tb[a]["stitched"]["v_mean_mm_s"]
+                      for a in "abcd"})
+        rows = {}
+        for r in RIG_ROWS:
+            v = ref[r][0] + shift[r]
+            rows[r] = {"value": v, "shift": shift[r], "emulated": emu[r]["best"],
+                       "emulated_sigma": emu[r]["best_sigma_pred"],
+                       "z": (v - meas[r][0]) / math.hypot(meas[r][1], ref[r][1])}
+        out["continued"] = {"rows": rows, "flow_shift_se": c["paired_difference"]["mass_flow_gps"][1]}
+    mat = root / "materials" / "best.json"
+    if mat.exists():
+        m = json.loads(mat.read_text())
+        noise = {r: result["emulators"][r]["noise_sd"] for r in ("bulk_density", "repose_angle")}
+        vals = {"bulk_density": m["beaker"]["bulk_density"], "repose_angle": m["repose_deg"]}
+        out["materials"] = {r: {"value": vals[r], "emulated": emu[r]["best"],
+                                "z": (vals[r] - meas[r][0]) / math.hypot(meas[r][1], noise[r])} for r in vals}
+    fresh = sorted(p for p in runs.glob("best_fill_s*") if (p / "summary.json").exists())
+    if fresh:
+        per = []
+        for f in fresh:
+            w = window_summary(f, FRESH_FROM_S)
+            g = run_tracks(f, lag_s=lag_s, t_from=FRESH_FROM_S)["gaps"]
+            per.append({"run": f.name, "mass_flow": w["steady"]["mass_flow_gps"]["mean"],
+                        "bulk_density_after_fill": w["fill"]["bulk_density_kg_m3"],
+                        "tracks": {a: g[a]["stitched"]["v_mean_mm_s"] for a in "abcd"},
+                        "track_sd": {a: g[a]["stitched"]["v_sd_mm_s"] for a in "abcd"}})
+        n = len(per)
+        rows = {}
+        for r in RIG_ROWS:
+            vals = np.array([p["mass_flow"] if r == "mass_flow" else p["tracks"][r[2]] for p in per])
+            sd = float(vals.std(ddof=1)) if n > 1 else float("nan")
+            one = 0.0 if r == "mass_flow" else float(np.mean([p["track_sd"][r[2]] for p in per]))
+            sig = math.sqrt(one**2 + (sd**2 / n if n > 1 else 0.0))
+            rows[r] = {"values": vals.tolist(), "mean": float(vals.mean()), "sd": sd, "sigma_pred": sig,
+                       "z": float((vals.mean() - meas[r][0]) / math.hypot(meas[r][1], sig))}
+        out["fresh"] = {"fills": per, "rows": rows,
+                        "bulk_density_after_fill": [p["bulk_density_after_fill"] for p in per]}
+    for key in ("continued", "fresh"):
+        if key in out:
+            z = {r: out[key]["rows"][r]["z"] for r in RIG_ROWS}
+            z.update({r: v["z"] for r, v in out.get("materials", {}).items()})
+            out[key]["chi2"] = {"rig": float(sum(z[r] ** 2 for r in RIG_ROWS)),
+                                "all": float(sum(v**2 for v in z.values())), "rows": len(z)}
     return out
 
 
@@ -340,16 +421,24 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(7, 3))
-    x = np.arange(len(ROWS))
     tab = result["all_rows"]["table"]
-    ax.bar(x - 0.25, [result["roll_test_set"]["z"][r] for r in ROWS], 0.25, label="roll-test set")
-    ax.bar(x, [tab[r]["z_best"] for r in ROWS], 0.25, label="best point")
-    ax.bar(x + 0.25, [tab[r]["z_predictive"] for r in ROWS], 0.25, label="posterior predictive")
+    series = [("roll-test set", result["roll_test_set"]["z"]),
+              ("best point, emulated", {r: tab[r]["z_best"] for r in ROWS}),
+              ("posterior predictive", {r: tab[r]["z_predictive"] for r in ROWS})]
+    chk = result.get("check", {})
+    mats = {r: v["z"] for r, v in chk.get("materials", {}).items()}
+    for key, label in (("continued", "best, continued from the state"), ("fresh", "best, fresh fills")):
+        if key in chk:
+            series.append((label, {**{r: chk[key]["rows"][r]["z"] for r in RIG_ROWS}, **mats}))
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    x = np.arange(len(ROWS))
+    width = 0.8 / len(series)
+    for i, (label, z) in enumerate(series):
+        ax.bar(x - 0.4 + (i + 0.5) * width, [z.get(r, np.nan) for r in ROWS], width, label=label)
     ax.axhspan(-2, 2, color="0.9", zorder=0)
     ax.set_xticks(x, [r.replace("_wall", "") for r in ROWS], fontsize=8)
     ax.set_ylabel("z = (pred − meas)/σ")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     paths.append(fig_dir / "seed_joint_z.png")
     fig.savefig(paths[-1], dpi=120)
@@ -365,6 +454,7 @@ def main(argv=None) -> None:
     if len(argv) < 2:
         raise SystemExit(main.__doc__)
     res = analyse(Path(argv[0]))
+    res["check"] = check(Path(argv[0]), res)
     out = Path(argv[1])
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=float))
@@ -379,6 +469,7 @@ def main(argv=None) -> None:
             print(f"  {r}: meas {t['measured'][0]:.2f} best {t['best']:.2f} (z {t['z_best']:+.2f}) "
                   f"pred {t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f}")
     print("roll-test set chi2 via emulators", res["roll_test_set"]["rig"], res["roll_test_set"]["all"])
+    print("check", json.dumps(res["check"], indent=1, default=float)[:3000])
     print("groups", res["groups"])
 
 
