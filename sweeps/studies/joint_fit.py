@@ -447,13 +447,20 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
 
 
 def main(argv=None) -> None:
-    """``ROOT OUT_JSON [FIG_DIR]``: analyse the campaign in ROOT (``python -m sweeps.studies.joint_fit``)."""
+    """``ROOT OUT_JSON [FIG_DIR] [--write-best]``: analyse the campaign in ROOT (``python -m
+    sweeps.studies.joint_fit``); ``--write-best`` writes ROOT/best.json, the best point of the posterior over
+    all rows, which the campaign's check jobs run (:mod:`sweeps.studies.joint`)."""
     import sys
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    write_best = "--write-best" in argv
+    argv = [a for a in argv if a != "--write-best"]
     if len(argv) < 2:
         raise SystemExit(main.__doc__)
     res = analyse(Path(argv[0]))
+    if write_best:
+        best = {k: q["best"] for k, q in res["all_rows"]["params"].items()}
+        Path(argv[0], "best.json").write_text(json.dumps({"params": best, "from": "all_rows"}, indent=2))
     res["check"] = check(Path(argv[0]), res)
     out = Path(argv[1])
     out.parent.mkdir(parents=True, exist_ok=True)
