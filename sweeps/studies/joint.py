@@ -22,7 +22,9 @@ Parameters and priors (stated before any run; uniform within the range):
 * Nuisance, not varied here: the stiffness scale (E × 1e-4). A tenfold stiffer run costs √10 more steps.
 
 The campaign (:func:`jobs`), each job a command with its output as the mark of being done, so a stopped
-campaign resumes where it stopped (``python -m sweeps.studies.joint run ROOT``):
+campaign resumes where it stopped (``python -m sweeps.studies.joint run ROOT``); a stopped run goes on from
+its checkpoint (``tdem run --resume``), and every finished job is kept in the run store
+(:mod:`sweeps.store`), from which a new campaign folder takes the results of the same inputs and code:
 
 1. ``fill``: a fresh fill of the roll-test set (seed :data:`FILL_SEED`) discharged to t = 1.6 s; its end
    state and config are copied to ``state/``, the start of every contact continuation;
@@ -132,6 +134,7 @@ class Job:
     done: Path
     after: tuple[str, ...] = ()
     resume_dir: Path | None = None
+    point: str | None = None  # a material-test job's point
 
 
 def points(root: Path | None = None) -> dict[str, dict[str, float]]:
@@ -156,7 +159,8 @@ def write_configs(root: Path) -> None:
     run = {"geometry": "seed", "seed": FILL_SEED, "execution": "serial", "settle_s": SETTLE_S,
            "discharge_s": round(T_STATE - SETTLE_S, 6)}
     (root / "configs/fill.toml").write_text(_toml(run, model_of(BASELINE), OUTPUT))
-    cont = dict(run, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6), start_from=str(root / "state" / "checkpoint.npz"))
+    cont = dict(run, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6),
+                start_from=str(root / "state" / "checkpoint.npz"))
     for name, p in pts.items():
         (root / f"configs/{name}.toml").write_text(_toml(cont, model_of(p), OUTPUT))
     for name in LAYOUTS:
@@ -182,7 +186,7 @@ def jobs(root: Path) -> list[Job]:
                               "--quiet"), runs / name / "summary.json", after=("fill",), resume_dir=runs / name))
     for name in pts:
         out.append(Job(f"mat_{name}", (py, "-m", "sweeps.studies.joint", "materials", str(root), name),
-                       root / "materials" / f"{name}.json"))
+                       root / "materials" / f"{name}.json", point=name))
     for name in LAYOUTS:
         out.append(Job(f"layout_{name}", (*tdem, "run", "-c", str(root / f"configs/layout_{name}.toml"), "--out",
                                           str(runs / f"layout_{name}"), "--quiet"),
@@ -209,6 +213,51 @@ def argv_of(job: Job) -> tuple[str, ...]:
     return job.argv
 
 
+#: files of a finished run kept in the run store; the fill's checkpoint too (it starts the continuations)
+STORED_FILES = ("summary.json", "timeseries.csv", "config.toml", "tracks.bin")
+
+
+def store_key(job: Job, root: Path) -> str:
+    """The run-store key of a job's result: an exchanger run's by its resolved config and the content of the
+    state it starts from (:func:`sweeps.store.run_key_inputs`), a material test's by its model."""
+    from sweeps.config import load_config
+    from sweeps.store import make_key, run_key_inputs
+
+    if job.point is not None:
+        return make_key("experiment", {"joint_materials": model_of(points(root)[job.point]), "size": "full",
+                                       "seed": 0})
+    return make_key("exchanger", run_key_inputs(load_config(job.argv[job.argv.index("-c") + 1])))
+
+
+def from_store(job: Job, root: Path, store) -> bool:
+    """Copy a job's result from the run store into the campaign, if it is there."""
+    hit = store.get(store_key(job, root))
+    if hit is None:
+        return False
+    if job.point is not None:
+        job.done.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(hit / "result.json", job.done)
+        return True
+    job.resume_dir.mkdir(parents=True, exist_ok=True)
+    for f in (*STORED_FILES, "checkpoint.npz"):
+        if (hit / f).is_file():
+            shutil.copyfile(hit / f, job.resume_dir / f)
+    if job.name == "fill":
+        keep_state(root)
+    return True
+
+
+def to_store(job: Job, root: Path, store) -> None:
+    """Keep a finished job's result in the run store."""
+    key = store_key(job, root)
+    if job.point is not None:
+        store.put(key, files={"result.json": job.done}, inputs={"joint": job.name})
+        return
+    names = (*STORED_FILES, "checkpoint.npz") if job.name == "fill" else STORED_FILES
+    store.put(key, files={n: job.resume_dir / n for n in names if (job.resume_dir / n).is_file()},
+              inputs={"joint": job.name})
+
+
 def keep_state(root: Path) -> None:
     """Copy the fill's end state and its config to ``root/state``, the start of every continuation (a
     later resume of the fill would move its own checkpoint on)."""
@@ -218,17 +267,26 @@ def keep_state(root: Path) -> None:
 
 
 def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=print,
-             only: list[str] | None = None) -> None:
+             only: list[str] | None = None, store=True) -> None:
     """Run every job not yet done, ``workers`` at a time, each as a process with its log in ``root/logs``.
 
     A job starts when the jobs it waits for are done; a job that fails is logged and not retried in this
-    call (its partial output stays, and the next call resumes it).
+    call (its partial output stays, and the next call resumes it). ``store``: the run store, as
+    :func:`sweeps.store.open_store` takes it (True: the default folder; False: none): a job whose result is
+    there is copied from it, and every job finished here or before is put there.
     """
+    from sweeps.store import open_store
+
+    store = open_store(store)
     write_configs(root)
     (root / "logs").mkdir(exist_ok=True)
     by_name = {j.name: j for j in jobs(root)}
     todo = [j for j in _order(list(by_name.values()), first)
             if not j.done.exists() and (only is None or j.name in only)]
+    if store is not None:
+        for j in by_name.values():
+            if j.done.exists() and (j.resume_dir is None or (j.resume_dir / "summary.json").exists()):
+                to_store(j, root, store)
     running: dict[str, tuple[subprocess.Popen, Job, float]] = {}
     failed: set[str] = set()
     env = dict(os.environ, OMP_NUM_THREADS="1")
@@ -241,6 +299,8 @@ def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=p
                 keep_state(root)
             ok = proc.returncode == 0 and job.done.exists()
             failed |= set() if ok else {name}
+            if ok and store is not None:
+                to_store(job, root, store)
             log(f"{time.strftime('%H:%M:%S')} {name}: {'done' if ok else f'FAILED rc {proc.returncode}'} "
                 f"in {time.time() - t0:.0f} s")
         blocked = {j.name for j in todo if any(a in failed for a in j.after)}
@@ -249,6 +309,9 @@ def campaign(root: Path, workers: int = 2, first: list[str] | None = None, log=p
         while ready and len(running) < workers:
             job = ready.pop(0)
             todo.remove(job)
+            if store is not None and from_store(job, root, store):
+                log(f"{time.strftime('%H:%M:%S')} {job.name}: from the run store")
+                continue
             fh = open(root / "logs" / f"{job.name}.log", "a")
             running[job.name] = (subprocess.Popen(argv_of(job), stdout=fh, stderr=subprocess.STDOUT, env=env),
                                  job, time.time())
@@ -273,7 +336,8 @@ def materials(root: Path, name: str) -> dict:
 
 
 def main(argv=None) -> None:
-    """``run ROOT [--workers N] [--first a,b] [--only a,b]`` | ``materials ROOT NAME`` | ``configs ROOT``."""
+    """``run ROOT [--workers N] [--first a,b] [--only a,b] [--no-store]`` | ``materials ROOT NAME`` |
+    ``configs ROOT``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if len(argv) < 2 or argv[0] not in ("run", "materials", "configs"):
         raise SystemExit(main.__doc__)
@@ -286,7 +350,7 @@ def main(argv=None) -> None:
         workers = int(argv[argv.index("--workers") + 1]) if "--workers" in argv else 2
         first = argv[argv.index("--first") + 1].split(",") if "--first" in argv else None
         only = argv[argv.index("--only") + 1].split(",") if "--only" in argv else None
-        campaign(root, workers, first, only=only)
+        campaign(root, workers, first, only=only, store="--no-store" not in argv)
 
 
 if __name__ == "__main__":

@@ -134,3 +134,21 @@ def test_archived_nodes_change_only_what_their_configs_name():
     for n in nodes.values():  # every node lies inside the priors
         for k, (lo, hi, _) in joint.PRIORS.items():
             assert lo <= n["params"][k] <= hi, (k, n["params"][k])
+
+
+def test_a_finished_job_goes_to_the_store_and_comes_back(tmp_path):
+    from sweeps.store import RunStore
+
+    root, store = tmp_path / "c", RunStore(tmp_path / "store")
+    joint.write_configs(root)
+    job = next(j for j in joint.jobs(root) if j.name == "mat_p02")
+    job.done.parent.mkdir(parents=True)
+    job.done.write_text('{"repose_deg": 20.0}')
+    joint.to_store(job, root, store)
+    job.done.unlink()
+    assert joint.from_store(job, root, store)
+    assert job.done.read_text() == '{"repose_deg": 20.0}'
+    other = next(j for j in joint.jobs(root) if j.name == "mat_p03")
+    assert not joint.from_store(other, root, store)
+    layout = next(j for j in joint.jobs(root) if j.name == "layout_gap25")
+    assert joint.store_key(joint.jobs(root)[0], root) != joint.store_key(layout, root)
