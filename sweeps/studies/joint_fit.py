@@ -330,7 +330,7 @@ def check(root: Path, result: dict, lag_s: float = 0.1) -> dict:
     from ``materials`` in both).
     """
     from sweeps.studies.continuations import paired
-    from sweeps.studies.seed_study import run_tracks, window_summary
+    from sweeps.studies.seed_study import run_tracks
 
     root = Path(root)
     meas = {k: tuple(v) for k, v in result["measured"].items()}
@@ -362,31 +362,59 @@ def check(root: Path, result: dict, lag_s: float = 0.1) -> dict:
                                 "z": (vals[r] - meas[r][0]) / math.hypot(meas[r][1], noise[r])} for r in vals}
     fresh = sorted(p for p in runs.glob("best_fill_s*") if (p / "summary.json").exists())
     if fresh:
-        per = []
-        for f in fresh:
-            w = window_summary(f, FRESH_FROM_S)
-            g = run_tracks(f, lag_s=lag_s, t_from=FRESH_FROM_S)["gaps"]
-            per.append({"run": f.name, "mass_flow": w["steady"]["mass_flow_gps"]["mean"],
-                        "bulk_density_after_fill": w["fill"]["bulk_density_kg_m3"],
-                        "tracks": {a: g[a]["stitched"]["v_mean_mm_s"] for a in "abcd"},
-                        "track_sd": {a: g[a]["stitched"]["v_sd_mm_s"] for a in "abcd"}})
-        n = len(per)
-        rows = {}
-        for r in RIG_ROWS:
-            vals = np.array([p["mass_flow"] if r == "mass_flow" else p["tracks"][r[2]] for p in per])
-            sd = float(vals.std(ddof=1)) if n > 1 else float("nan")
-            one = 0.0 if r == "mass_flow" else float(np.mean([p["track_sd"][r[2]] for p in per]))
-            sig = math.sqrt(one**2 + (sd**2 / n if n > 1 else 0.0))
-            rows[r] = {"values": vals.tolist(), "mean": float(vals.mean()), "sd": sd, "sigma_pred": sig,
-                       "z": float((vals.mean() - meas[r][0]) / math.hypot(meas[r][1], sig))}
-        out["fresh"] = {"fills": per, "rows": rows,
-                        "bulk_density_after_fill": [p["bulk_density_after_fill"] for p in per]}
+        out["fresh"] = fresh_rows(fresh, meas, lag_s=lag_s)
     for key in ("continued", "fresh"):
         if key in out:
             z = {r: out[key]["rows"][r]["z"] for r in RIG_ROWS}
             z.update({r: v["z"] for r, v in out.get("materials", {}).items()})
             out[key]["chi2"] = {"rig": float(sum(z[r] ** 2 for r in RIG_ROWS)),
                                 "all": float(sum(v**2 for v in z.values())), "rows": len(z)}
+    return out
+
+
+def fresh_rows(runs: list[Path], meas: dict, spread: dict | None = None, lag_s: float = 0.1) -> dict:
+    """The rig's rows of fresh fills over t ≥ :data:`FRESH_FROM_S`: per fill the mass flow, the stitched track
+    means and the bulk density after the fill; their mean, the spread between fills, and z of the mean with
+    σ_pred = sd/√n ⊕ the one-track sd (tracks). ``spread`` gives the between-fill sd per row to use where
+    the fills are too few to show their own (one fill)."""
+    from sweeps.studies.seed_study import run_tracks, window_summary
+
+    per = []
+    for f in runs:
+        w = window_summary(f, FRESH_FROM_S)
+        g = run_tracks(f, lag_s=lag_s, t_from=FRESH_FROM_S)["gaps"]
+        per.append({"run": f.name, "mass_flow": w["steady"]["mass_flow_gps"]["mean"],
+                    "bulk_density_after_fill": w["fill"]["bulk_density_kg_m3"],
+                    "tracks": {a: g[a]["stitched"]["v_mean_mm_s"] for a in "abcd"},
+                    "track_sd": {a: g[a]["stitched"]["v_sd_mm_s"] for a in "abcd"}})
+    n = len(per)
+    rows = {}
+    for r in RIG_ROWS:
+        vals = np.array([p["mass_flow"] if r == "mass_flow" else p["tracks"][r[2]] for p in per])
+        sd = float(vals.std(ddof=1)) if n > 1 else float("nan")
+        between = sd if n > 1 else (spread or {}).get(r, 0.0)
+        one = 0.0 if r == "mass_flow" else float(np.mean([p["track_sd"][r[2]] for p in per]))
+        sig = math.sqrt(one**2 + between**2 / n)
+        rows[r] = {"values": vals.tolist(), "mean": float(vals.mean()), "sd": sd, "sigma_pred": sig,
+                   "z": float((vals.mean() - meas[r][0]) / math.hypot(meas[r][1], sig))}
+    return {"fills": per, "rows": rows, "bulk_density_after_fill": [p["bulk_density_after_fill"] for p in per],
+            "chi2_rig": float(sum(rows[r]["z"] ** 2 for r in RIG_ROWS))}
+
+
+def layout(root: Path, result: dict, table_rows: list[dict]) -> dict:
+    """Each layout fill scored on the rig's rows beside the roll-test set's fills in the standard layout,
+    with the between-fill spread of those fills (the headline table's sd) for a single fill."""
+    meas = {k: tuple(v) for k, v in result["measured"].items()}
+    rows = {r["name"]: r for r in table_rows}
+    spread = {}
+    for r in RIG_ROWS:
+        e = rows[r]["cases"]["tdem calibrated"]
+        spread[r] = next((x for x in e if x["kind"] == "tracks"), e[0])["sd"]
+    out = {}
+    for name in joint.LAYOUTS:
+        run = Path(root) / "runs" / f"layout_{name}"
+        if (run / "summary.json").exists():
+            out[name] = fresh_rows([run], meas, spread=spread)
     return out
 
 
@@ -462,6 +490,7 @@ def main(argv=None) -> None:
         best = {k: q["best"] for k, q in res["all_rows"]["params"].items()}
         Path(argv[0], "best.json").write_text(json.dumps({"params": best, "from": "all_rows"}, indent=2))
     res["check"] = check(Path(argv[0]), res)
+    res["layout"] = layout(Path(argv[0]), res, json.loads(Path("assets/seed_study/table.json").read_text()))
     out = Path(argv[1])
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2, default=float))
@@ -477,6 +506,7 @@ def main(argv=None) -> None:
                   f"pred {t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f}")
     print("roll-test set chi2 via emulators", res["roll_test_set"]["rig"], res["roll_test_set"]["all"])
     print("check", json.dumps(res["check"], indent=1, default=float)[:3000])
+    print("layout", json.dumps(res["layout"], indent=1, default=float)[:2000])
     print("groups", res["groups"])
 
 
