@@ -137,6 +137,36 @@ def arching(data: dict) -> dict:
             "spearman_sd": float(spearmanr(x, sd).statistic), "spearman_stagnant": float(spearmanr(x, stag).statistic)}
 
 
+def track_ratios(data: dict, meas: dict, assets: Path = Path(".")) -> dict:
+    """The ratios v_c/v_a and v_b/v_d of the tracked velocities at every node, against the measured ones.
+
+    c and d are the gaps between a tube and the steel side wall, a and b the gaps between tubes: what moves
+    one against the other is where the tubes stand, so a ratio that no contact set brings to the
+    measurement points at the layout. Archived continuations give their baseline's tracks plus their shift."""
+    cont = json.loads((assets / ARCHIVED_CONTINUATIONS).read_text())
+    base13 = cont["baseline_track_mean_mm_s"]
+    nodes = {}
+    for n, r in data.items():
+        if "tracks_mm_s" in r:
+            t = r["tracks_mm_s"]
+        elif "track_shift" in r and n.startswith("s13_"):
+            t = {a: base13[a] + r["track_shift"][a] for a in "abcd"}
+        else:
+            continue
+        nodes[n] = {"c/a": t["c"] / t["a"], "b/d": t["b"] / t["d"]}
+
+    def ratio(x, y):
+        v = meas[x][0] / meas[y][0]
+        return v, v * math.hypot(meas[x][1] / meas[x][0], meas[y][1] / meas[y][0])
+
+    out = {"measured": {"c/a": ratio("v_c_wall", "v_a_wall"), "b/d": ratio("v_b_wall", "v_d_wall")},
+           "nodes": nodes}
+    for k in ("c/a", "b/d"):
+        v = [x[k] for x in nodes.values()]
+        out[k] = {"min": float(min(v)), "max": float(max(v)), "n": len(v)}
+    return out
+
+
 def _flow(run: Path) -> np.ndarray:
     from sweeps.studies.continuations import read_series
 
@@ -301,7 +331,8 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
            "roll_test_set": baseline_chi2(emus, ref, meas),
            "all_rows": summarise(posterior(emus, ref, meas), meas),
            "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
-           "groups": group_gain(emus, ref, meas), "arching": arching(data)}
+           "groups": group_gain(emus, ref, meas), "arching": arching(data),
+           "track_ratios": track_ratios(nodes, meas)}
     if with_archive:
         try:
             plain = emulators(data)
