@@ -34,10 +34,12 @@ its checkpoint (``tdem run --resume``), and every finished job is kept in the ru
 4. ``mat_p00`` …: the repose pot and the beaker at each design point (``experiments``; pot diameter and
    pouring as in docs/seed_study.md, stated as fixed), and ``mat_base`` at the roll-test set;
 5. ``layout_gap25``: a fresh fill with the lower pair 2.5 d from the side walls, roll-test set;
-6. once the analysis (:mod:`sweeps.studies.joint_fit`) has written ``best.json``: ``best``, the best point
-   continued from the same state (the emulator's prediction checked by a run it has not seen),
-   ``mat_best``, and fresh fills at the best point (seeds :data:`CHECK_SEEDS`) for the flow's spread between
-   fills and the rig's bulk density.
+6. sequential rounds: the analysis (:mod:`sweeps.studies.joint_fit` ``--round K``) adds the posterior's
+   best point and its mean as ``rK_best`` and ``rK_mean`` to ``rounds.json``; each is continued from the
+   same state and run through the material tests, so the emulator's prediction there is checked by runs
+   it had not seen, and they become nodes of the next round's fit;
+7. once the analysis has written ``best.json``: fresh fills at that point (seeds :data:`CHECK_SEEDS`) for the
+   flow's spread between fills and the rig's bulk density.
 """
 
 from __future__ import annotations
@@ -142,9 +144,19 @@ def points(root: Path | None = None) -> dict[str, dict[str, float]]:
     written ``root/best.json``, ``best``."""
     out = {"base": dict(BASELINE)}
     out.update({f"p{i:02d}": p for i, p in enumerate(design())})
-    if root is not None and (Path(root) / "best.json").exists():
-        out["best"] = json.loads((Path(root) / "best.json").read_text())["params"]
+    if root is not None and (Path(root) / ROUNDS).exists():
+        out.update(json.loads((Path(root) / ROUNDS).read_text()))
     return out
+
+
+#: the sequential rounds' points (``r1_best``, ``r1_mean``, …), added by :mod:`sweeps.studies.joint_fit`
+ROUNDS = "rounds.json"
+
+
+def best_point(root: Path) -> dict[str, float] | None:
+    """The point the fresh fills check (``root/best.json``, written by the analysis), if chosen."""
+    path = Path(root) / "best.json"
+    return json.loads(path.read_text())["params"] if path.exists() else None
 
 
 def write_configs(root: Path) -> None:
@@ -168,10 +180,11 @@ def write_configs(root: Path) -> None:
         g.write_text(layout_geometry(name))
         lay = dict(run, geometry=str(g), discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6))
         (root / f"configs/layout_{name}.toml").write_text(_toml(lay, model_of(BASELINE), OUTPUT))
-    if "best" in pts:
+    best = best_point(root)
+    if best is not None:
         for seed in CHECK_SEEDS:
             fresh = dict(run, seed=seed, discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6))
-            (root / f"configs/best_fill_s{seed}.toml").write_text(_toml(fresh, model_of(pts["best"]), OUTPUT))
+            (root / f"configs/best_fill_s{seed}.toml").write_text(_toml(fresh, model_of(best), OUTPUT))
 
 
 def jobs(root: Path) -> list[Job]:
@@ -191,7 +204,7 @@ def jobs(root: Path) -> list[Job]:
         out.append(Job(f"layout_{name}", (*tdem, "run", "-c", str(root / f"configs/layout_{name}.toml"), "--out",
                                           str(runs / f"layout_{name}"), "--quiet"),
                        runs / f"layout_{name}" / "summary.json", resume_dir=runs / f"layout_{name}"))
-    if "best" in pts:
+    if best_point(root) is not None:
         for seed in CHECK_SEEDS:
             name = f"best_fill_s{seed}"
             out.append(Job(name, (*tdem, "run", "-c", str(root / f"configs/{name}.toml"), "--out", str(runs / name),

@@ -321,7 +321,6 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
     from sweeps.studies.data import load_measurements
 
     data = collect(root)
-    data.pop("best", None)  # the check run is not a node
     ref = reference(json.loads(Path(table_json).read_text()))
     meas = measured(load_measurements("seed_experiment"))
     nodes = {**data, **archived()} if with_archive else data
@@ -344,61 +343,59 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
     return out
 
 
+#: the emulators' predictions at each round's points, recorded when the round is set (before they run)
+PREDICTED = "rounds_predicted.json"
 #: the fresh fills' window, as the roll-test set's fills (docs/seed_study.md): 1 s after the opening
 FRESH_FROM_S = 1.5
 
 
 def check(root: Path, result: dict, lag_s: float = 0.1) -> dict:
-    """The best point as run, against its emulated prediction and the measurements.
+    """The rounds' points as run, against the predictions made for them before they ran, and the fresh fills.
 
-    * ``continued``: the best point continued from the campaign's state: its paired shifts added to the
-      reference, z with σ_meas ⊕ σ_ref (no emulator term), beside the emulator's prediction there;
-    * ``materials``: the pot and the beaker at the best point, z with σ_meas ⊕ the nugget's sd;
-    * ``fresh``: the fresh fills at the best point (t ≥ :data:`FRESH_FROM_S`): each fill's mass flow, tracks
-      and bulk density after the fill; their mean and the spread between fills; z of the mean with
-      σ_pred = sd/√n (⊕ the one-track sd for the tracks, as the headline table).
-    χ² over the rig's rows and over all rows is given for the continued and the fresh runs (materials rows
-    from ``materials`` in both).
+    * ``rounds``: each round's point (a continuation from the campaign's state and the material tests): the
+      rig's rows as the reference plus its paired shifts, z against the measurement with σ_meas ⊕ σ_ref
+      (rig) or σ_meas ⊕ the nugget (materials), no emulator term; and ``z_emulator``, its distance from the
+      prediction recorded when the round was set (:data:`PREDICTED`);
+    * ``fresh``: the fresh fills at ``best.json``'s point (:func:`fresh_rows`), with the material tests of
+      the round that chose it.
     """
-    from sweeps.studies.continuations import paired
-    from sweeps.studies.seed_study import run_tracks
-
     root = Path(root)
     meas = {k: tuple(v) for k, v in result["measured"].items()}
     ref = {k: tuple(v) for k, v in result["reference"].items()}
-    emu = result["all_rows"]["table"]
     out: dict = {}
     runs = root / "runs"
-    if (runs / "best" / "summary.json").exists():
-        cmp = paired(WINDOW_FROM_S, runs / "base" / "timeseries.csv", [runs / "best" / "timeseries.csv"])
-        c = cmp["candidates"][str(runs / "best" / "timeseries.csv")]
-        tb = run_tracks(runs / "base", lag_s=lag_s, t_from=WINDOW_FROM_S)["gaps"]
-        tc = run_tracks(runs / "best", lag_s=lag_s, t_from=WINDOW_FROM_S)["gaps"]
-        shift = {"mass_flow": c["paired_difference"]["mass_flow_gps"][0]}
-        shift.update({f"v_{a}_wall": tc[a]["stitched"]["v_mean_mm_s"] - tb[a]["stitched"]["v_mean_mm_s"]
-                      for a in "abcd"})
+    path = root / PREDICTED
+    predicted = json.loads(path.read_text()) if path.exists() else {}
+    mats_noise = {r: result["emulators"][r]["noise_sd"] for r in ("bulk_density", "repose_angle")}
+    out["rounds"] = {}
+    for name, pred in predicted.items():
+        row = result["data"].get(name, {})
+        if "track_shift" not in row:
+            continue
         rows = {}
-        for r in RIG_ROWS:
-            v = ref[r][0] + shift[r]
-            rows[r] = {"value": v, "shift": shift[r], "emulated": emu[r]["best"],
-                       "emulated_sigma": emu[r]["best_sigma_pred"],
-                       "z": (v - meas[r][0]) / math.hypot(meas[r][1], ref[r][1])}
-        out["continued"] = {"rows": rows, "flow_shift_se": c["paired_difference"]["mass_flow_gps"][1]}
-    mat = root / "materials" / "best.json"
-    if mat.exists():
-        m = json.loads(mat.read_text())
-        noise = {r: result["emulators"][r]["noise_sd"] for r in ("bulk_density", "repose_angle")}
-        vals = {"bulk_density": m["beaker"]["bulk_density"], "repose_angle": m["repose_deg"]}
-        out["materials"] = {r: {"value": vals[r], "emulated": emu[r]["best"],
-                                "z": (vals[r] - meas[r][0]) / math.hypot(meas[r][1], noise[r])} for r in vals}
+        for r in ROWS:
+            if r in RIG_ROWS:
+                v = ref[r][0] + _value(row, r)
+                sig = ref[r][1]
+            elif "bulk_density" in row:
+                v, sig = _value(row, r), mats_noise[r]
+            else:
+                continue
+            rows[r] = {"value": v, "predicted": pred[r][0], "predicted_sd": pred[r][1],
+                       "z": (v - meas[r][0]) / math.hypot(meas[r][1], sig),
+                       "z_emulator": (v - pred[r][0]) / math.hypot(pred[r][1], sig)}
+        out["rounds"][name] = {"params": row["params"], "rows": rows,
+                               "chi2": {"rig": float(sum(rows[r]["z"] ** 2 for r in RIG_ROWS)),
+                                        "all": float(sum(x["z"] ** 2 for x in rows.values())), "rows": len(rows)}}
     fresh = sorted(p for p in runs.glob("best_fill_s*") if (p / "summary.json").exists())
     if fresh:
         out["fresh"] = fresh_rows(fresh, meas, lag_s=lag_s)
-    for key in ("continued", "fresh"):
-        if key in out:
-            z = {r: out[key]["rows"][r]["z"] for r in RIG_ROWS}
-            z.update({r: v["z"] for r, v in out.get("materials", {}).items()})
-            out[key]["chi2"] = {"rig": float(sum(z[r] ** 2 for r in RIG_ROWS)),
+    if "fresh" in out and out["rounds"]:  # the fresh fills' point is a round's: its material tests
+        mat = next((v["rows"] for v in out["rounds"].values()
+                    if v["params"] == joint.best_point(root) and "bulk_density" in v["rows"]), {})
+        z = {r: out["fresh"]["rows"][r]["z"] for r in RIG_ROWS}
+        z.update({r: mat[r]["z"] for r in ("bulk_density", "repose_angle") if r in mat})
+        out["fresh"]["chi2"] = {"rig": float(sum(z[r] ** 2 for r in RIG_ROWS)),
                                 "all": float(sum(v**2 for v in z.values())), "rows": len(z)}
     return out
 
@@ -485,10 +482,10 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
               ("best point, emulated", {r: tab[r]["z_best"] for r in ROWS}),
               ("posterior predictive", {r: tab[r]["z_predictive"] for r in ROWS})]
     chk = result.get("check", {})
-    mats = {r: v["z"] for r, v in chk.get("materials", {}).items()}
-    for key, label in (("continued", "best, continued from the state"), ("fresh", "best, fresh fills")):
-        if key in chk:
-            series.append((label, {**{r: chk[key]["rows"][r]["z"] for r in RIG_ROWS}, **mats}))
+    for name, rnd in chk.get("rounds", {}).items():
+        series.append((f"{name}, as run", {r: v["z"] for r, v in rnd["rows"].items()}))
+    if "fresh" in chk:
+        series.append(("best, fresh fills", {r: chk["fresh"]["rows"][r]["z"] for r in RIG_ROWS}))
     fig, ax = plt.subplots(figsize=(8, 3.2))
     x = np.arange(len(ROWS))
     width = 0.8 / len(series)
@@ -506,20 +503,39 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
 
 
 def main(argv=None) -> None:
-    """``ROOT OUT_JSON [FIG_DIR] [--write-best]``: analyse the campaign in ROOT (``python -m
-    sweeps.studies.joint_fit``); ``--write-best`` writes ROOT/best.json, the best point of the posterior over
-    all rows, which the campaign's check jobs run (:mod:`sweeps.studies.joint`)."""
+    """``ROOT OUT_JSON [FIG_DIR] [--round K] [--write-best]``: analyse the campaign in ROOT (``python -m
+    sweeps.studies.joint_fit``). ``--round K`` adds the all-rows posterior's best point and mean to
+    ROOT/rounds.json as ``rK_best`` and ``rK_mean`` (the campaign's next runs); ``--write-best`` writes
+    ROOT/best.json, the best point, which the fresh fills check (:mod:`sweeps.studies.joint`)."""
     import sys
 
     argv = list(sys.argv[1:] if argv is None else argv)
     write_best = "--write-best" in argv
+    rnd = int(argv[argv.index("--round") + 1]) if "--round" in argv else None
+    if rnd is not None:
+        i = argv.index("--round")
+        argv = argv[:i] + argv[i + 2:]
     argv = [a for a in argv if a != "--write-best"]
     if len(argv) < 2:
         raise SystemExit(main.__doc__)
     res = analyse(Path(argv[0]))
+    best = {k: q["best"] for k, q in res["all_rows"]["params"].items()}
     if write_best:
-        best = {k: q["best"] for k, q in res["all_rows"]["params"].items()}
         Path(argv[0], "best.json").write_text(json.dumps({"params": best, "from": "all_rows"}, indent=2))
+    if rnd is not None:
+        path = Path(argv[0], joint.ROUNDS)
+        rounds = json.loads(path.read_text()) if path.exists() else {}
+        new = {f"r{rnd}_best": best, f"r{rnd}_mean": {k: q["mean"] for k, q in res["all_rows"]["params"].items()}}
+        rounds.update(new)
+        path.write_text(json.dumps(rounds, indent=2))
+        emus = emulators(res["data"])
+        ref = {k: tuple(v) for k, v in res["reference"].items()}
+        pp = Path(argv[0], PREDICTED)
+        predicted = json.loads(pp.read_text()) if pp.exists() else {}
+        for name, point in new.items():
+            m, v = predict(emus, ref, scaled([point]))
+            predicted[name] = {r: (float(m[r][0]), float(math.sqrt(v[r][0]))) for r in ROWS}
+        pp.write_text(json.dumps(predicted, indent=2))
     res["check"] = check(Path(argv[0]), res)
     res["layout"] = layout(Path(argv[0]), res, json.loads(Path("assets/seed_study/table.json").read_text()))
     out = Path(argv[1])
