@@ -55,7 +55,7 @@ def collect(root: Path, lag_s: float = 0.1) -> dict:
     from sweeps.studies.seed_study import run_tracks
 
     root = Path(root)
-    pts = joint.points()
+    pts = joint.points(root)
     base = root / "runs" / "base"
     done = [n for n in pts if (root / "runs" / n / "summary.json").exists()]
     cmp = paired(WINDOW_FROM_S, base / "timeseries.csv", [root / "runs" / n / "timeseries.csv" for n in done])
@@ -502,6 +502,54 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
     return paths
 
 
+def markdown(result: dict) -> str:
+    """The result's tables in Markdown (docs/seed_study.md): the nodes, the posterior, the predictive table,
+    the rounds as run, the fresh fills, the ratios."""
+    lines = []
+    names = list(joint.PRIORS)
+    lines += ["| run | " + " | ".join(names) + " | flow [g/s] | Δflow | a | b | c | d [mm/s, tracks] | repose [°] "
+              "| beaker [kg/m³] |", "|" + "---|" * (len(names) + 9)]
+    for n, r in result["data"].items():
+        if "tracks_mm_s" not in r:
+            continue
+        t, sh = r["tracks_mm_s"], r["mass_flow_shift"]
+        par = " | ".join(f"{r['params'][k]:.4f}" if "mu_r" in k else f"{r['params'][k]:.3f}" for k in names)
+        mat = f"{r.get('repose_deg', float('nan')):.1f} | {r.get('bulk_density', float('nan')):.0f}"
+        lines.append(f"| {n} | {par} | {r['mass_flow_gps']:.1f} | {sh[0]:+.1f} ± {sh[1]:.1f} | "
+                     + " | ".join(f"{t[a]:.2f}" for a in "abcd") + f" | {mat} |")
+    lines += ["", "| parameter | prior | posterior mean ± sd | 90 % interval | best point "
+              "| rig rows only: mean, 90 % |",
+              "|---|---|---|---|---|---|"]
+    for k in names:
+        q, g = result["all_rows"]["params"][k], result["rig_rows"]["params"][k]
+        lo, hi, _ = joint.PRIORS[k]
+        lines.append(f"| {k} | {lo:g}–{hi:g} | {q['mean']:.3f} ± {q['sd']:.3f} | {q['q05']:.3f}–{q['q95']:.3f} | "
+                     f"{q['best']:.3f} | {g['mean']:.3f}, {g['q05']:.3f}–{g['q95']:.3f} |")
+    lines += ["", "| row | measured | roll-test set (z) | emulated at the best point (z) | posterior predictive (z) |",
+              "|---|---|---|---|---|"]
+    tab = result["all_rows"]["table"]
+    for r in ROWS:
+        t = tab[r]
+        z0 = result["roll_test_set"]["z"][r]
+        lines.append(f"| {r} | {t['measured'][0]:.2f} ± {t['measured'][1]:.2f} | {z0:+.1f} | "
+                     f"{t['best']:.2f} ± {t['best_sigma_pred']:.2f} ({t['z_best']:+.1f}) | "
+                     f"{t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f} ({t['z_predictive']:+.1f}) |")
+    rounds = result.get("check", {}).get("rounds", {})
+    if rounds:
+        lines += ["", "| row | " + " | ".join(f"{n}: run (z), predicted before" for n in rounds) + " |",
+                  "|---|" + "---|" * len(rounds)]
+        for r in ROWS:
+            cells = []
+            for rnd in rounds.values():
+                x = rnd["rows"].get(r)
+                cells.append("—" if x is None else f"{x['value']:.2f} ({x['z']:+.1f}), {x['predicted']:.2f} ± "
+                             f"{x['predicted_sd']:.2f}")
+            lines.append(f"| {r} | " + " | ".join(cells) + " |")
+        lines.append("| χ² rig / all | " + " | ".join(f"{v['chi2']['rig']:.1f} / {v['chi2']['all']:.1f}"
+                                                     for v in rounds.values()) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> None:
     """``ROOT OUT_JSON [FIG_DIR] [--round K] [--write-best]``: analyse the campaign in ROOT (``python -m
     sweeps.studies.joint_fit``). ``--round K`` adds the all-rows posterior's best point and mean to
@@ -561,50 +609,3 @@ def main(argv=None) -> None:
 if __name__ == "__main__":
     main()
 
-
-def markdown(result: dict) -> str:
-    """The result's tables in Markdown (docs/seed_study.md): the nodes, the posterior, the predictive table,
-    the rounds as run, the fresh fills, the ratios."""
-    lines = []
-    names = list(joint.PRIORS)
-    lines += ["| run | " + " | ".join(names) + " | flow [g/s] | Δflow | a | b | c | d [mm/s, tracks] | repose [°] "
-              "| beaker [kg/m³] |", "|" + "---|" * (len(names) + 9)]
-    for n, r in result["data"].items():
-        if "tracks_mm_s" not in r:
-            continue
-        t, sh = r["tracks_mm_s"], r["mass_flow_shift"]
-        par = " | ".join(f"{r['params'][k]:.4f}" if "mu_r" in k else f"{r['params'][k]:.3f}" for k in names)
-        mat = f"{r.get('repose_deg', float('nan')):.1f} | {r.get('bulk_density', float('nan')):.0f}"
-        lines.append(f"| {n} | {par} | {r['mass_flow_gps']:.1f} | {sh[0]:+.1f} ± {sh[1]:.1f} | "
-                     + " | ".join(f"{t[a]:.2f}" for a in "abcd") + f" | {mat} |")
-    lines += ["", "| parameter | prior | posterior mean ± sd | 90 % interval | best point "
-              "| rig rows only: mean, 90 % |",
-              "|---|---|---|---|---|---|"]
-    for k in names:
-        q, g = result["all_rows"]["params"][k], result["rig_rows"]["params"][k]
-        lo, hi, _ = joint.PRIORS[k]
-        lines.append(f"| {k} | {lo:g}–{hi:g} | {q['mean']:.3f} ± {q['sd']:.3f} | {q['q05']:.3f}–{q['q95']:.3f} | "
-                     f"{q['best']:.3f} | {g['mean']:.3f}, {g['q05']:.3f}–{g['q95']:.3f} |")
-    lines += ["", "| row | measured | roll-test set (z) | emulated at the best point (z) | posterior predictive (z) |",
-              "|---|---|---|---|---|"]
-    tab = result["all_rows"]["table"]
-    for r in ROWS:
-        t = tab[r]
-        z0 = result["roll_test_set"]["z"][r]
-        lines.append(f"| {r} | {t['measured'][0]:.2f} ± {t['measured'][1]:.2f} | {z0:+.1f} | "
-                     f"{t['best']:.2f} ± {t['best_sigma_pred']:.2f} ({t['z_best']:+.1f}) | "
-                     f"{t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f} ({t['z_predictive']:+.1f}) |")
-    rounds = result.get("check", {}).get("rounds", {})
-    if rounds:
-        lines += ["", "| row | " + " | ".join(f"{n}: run (z), predicted before" for n in rounds) + " |",
-                  "|---|" + "---|" * len(rounds)]
-        for r in ROWS:
-            cells = []
-            for rnd in rounds.values():
-                x = rnd["rows"].get(r)
-                cells.append("—" if x is None else f"{x['value']:.2f} ({x['z']:+.1f}), {x['predicted']:.2f} ± "
-                             f"{x['predicted_sd']:.2f}")
-            lines.append(f"| {r} | " + " | ".join(cells) + " |")
-        lines.append("| χ² rig / all | " + " | ".join(f"{v['chi2']['rig']:.1f} / {v['chi2']['all']:.1f}"
-                                                     for v in rounds.values()) + " |")
-    return "\n".join(lines) + "\n"
