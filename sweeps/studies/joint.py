@@ -71,8 +71,12 @@ DESIGN_POINTS = 16
 SETTLE_S = 0.5
 T_STATE = 1.6
 CONTINUE_S = 0.6
-#: the lower pair's centres for a side-wall gap of 2.5 d (10 mm) with tubes of radius 25.4 mm
-LAYOUTS = {"gap25": {"lower_x_mm": (35.4, 164.6)}}
+#: layout candidates, fresh fills with the roll-test set: the lower pair's centres for a side-wall gap of
+#: 2.5 d (10 mm) with tubes of radius 25.4 mm; with the upper pair too at the 120 mm pitch of
+#: docs/seed_study.md's spacing candidate (side gap 14.6 mm); and the first again from another fill
+LAYOUTS = {"gap25": {"lower_x_mm": (35.4, 164.6)},
+           "gap25_top40": {"lower_x_mm": (35.4, 164.6), "upper_x_mm": (40.0, 160.0)},
+           "gap25_s22": {"lower_x_mm": (35.4, 164.6), "seed": 22}}
 #: fresh fills at the analysis' best point (its flow spread between fills and its bulk density)
 CHECK_SEEDS = (22, 23)
 
@@ -115,13 +119,15 @@ def layout_geometry(name: str) -> str:
     from geometry.exchanger import load_exchanger
 
     g = load_exchanger("seed")
-    lower = iter(LAYOUTS[name]["lower_x_mm"])
-    head = [f'name = "seed_{name}"', f'description = "Seed rig, lower pair at x {LAYOUTS[name]["lower_x_mm"]} mm"']
+    spec = LAYOUTS[name]
+    lower, upper = iter(spec["lower_x_mm"]), iter(spec.get("upper_x_mm", (50.0, 150.0)))
+    head = [f'name = "seed_{name}"', f'description = "Seed rig, lower pair at x {spec["lower_x_mm"]} mm, upper '
+            f'pair at x {spec.get("upper_x_mm", (50.0, 150.0))} mm"']
     head += [f"{k}_mm = {getattr(g, k) * 1e3!r}" for k in ("width", "depth", "height", "wedge_height",
                                                            "outlet_width", "outlet_depth", "particle_diameter")]
     head += [f'{k} = "{getattr(g, k)}"' for k in ("front_material", "wall_material", "tube_material")]
     for t in g.tubes:
-        x = next(lower) if abs(t.z - 0.175) < 1e-9 else t.x * 1e3
+        x = next(lower) if abs(t.z - 0.175) < 1e-9 else next(upper) if abs(t.z - 0.35) < 1e-9 else t.x * 1e3
         head += ["", "[[tubes]]", f"x_mm = {round(x, 6)!r}", f"z_mm = {round(t.z * 1e3, 6)!r}",
                  f"radius_mm = {round(t.radius * 1e3, 6)!r}"]
     return "\n".join(head) + "\n"
@@ -178,7 +184,8 @@ def write_configs(root: Path) -> None:
     for name in LAYOUTS:
         g = root / f"configs/geometry_{name}.toml"
         g.write_text(layout_geometry(name))
-        lay = dict(run, geometry=str(g), discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6))
+        lay = dict(run, geometry=str(g), discharge_s=round(T_STATE + CONTINUE_S - SETTLE_S, 6),
+                   seed=LAYOUTS[name].get("seed", FILL_SEED))
         (root / f"configs/layout_{name}.toml").write_text(_toml(lay, model_of(BASELINE), OUTPUT))
     best = best_point(root)
     if best is not None:
