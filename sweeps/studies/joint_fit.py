@@ -499,6 +499,28 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
     paths.append(fig_dir / "seed_joint_z.png")
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
+
+    tr = result["track_ratios"]
+    fig, ax = plt.subplots(figsize=(5, 4))
+    nodes = tr["nodes"]
+    ax.plot([v["c/a"] for v in nodes.values()], [v["b/d"] for v in nodes.values()], "o", color="C0", ms=4,
+            label=f"contact sets, standard layout ({len(nodes)})")
+    base = nodes.get("base")
+    if base:
+        ax.plot([base["c/a"]], [base["b/d"]], "s", color="k", label="roll-test set")
+    for i, (name, lay) in enumerate(result.get("layout", {}).items()):
+        t = lay["fills"][0]["tracks"]
+        ax.plot([t["c"] / t["a"]], [t["b"] / t["d"]], "^", color=f"C{i + 1}", ms=8, label=f"layout {name}")
+    m = tr["measured"]
+    ax.errorbar([m["c/a"][0]], [m["b/d"][0]], xerr=[m["c/a"][1]], yerr=[m["b/d"][1]], fmt="*", color="r", ms=12,
+                label="measured")
+    ax.set_xlabel("v_c / v_a (tracks)")
+    ax.set_ylabel("v_b / v_d (tracks)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(fig_dir / "seed_joint_ratios.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
     return paths
 
 
