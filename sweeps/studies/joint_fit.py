@@ -125,6 +125,22 @@ def _stagnant(run: Path) -> dict:
     return {"mean": float(np.mean(v)), "max": float(np.max(v))}
 
 
+def as_run(data: dict, ref: dict, meas: dict, emus: dict) -> list[dict]:
+    """Every node with the rig's rows scored as it ran (the reference plus its own shifts, σ_meas ⊕ σ_ref,
+    no emulator term) and, where it has them, its material tests (σ_meas ⊕ the nugget), best first."""
+    out = []
+    for n, r in data.items():
+        if "track_shift" not in r:
+            continue
+        z = {k: (ref[k][0] + _value(r, k) - meas[k][0]) / math.hypot(meas[k][1], ref[k][1]) for k in RIG_ROWS}
+        if "bulk_density" in r:
+            z.update({k: (_value(r, k) - meas[k][0]) / math.hypot(meas[k][1], math.sqrt(emus[k].noise_var))
+                      for k in ("bulk_density", "repose_angle")})
+        out.append({"node": n, "params": r["params"], "z": z, "chi2_rig": float(sum(z[k] ** 2 for k in RIG_ROWS)),
+                    "chi2_all": float(sum(v * v for v in z.values())) if len(z) == len(ROWS) else float("nan")})
+    return sorted(out, key=lambda x: x["chi2_rig"])
+
+
 def arching(data: dict) -> dict:
     """Intermittency against the particle–particle rolling resistance over the campaign's continuations:
     each run's sd of the 0.05 s flow samples and its largest stagnant share, with Spearman's ρ."""
@@ -331,7 +347,7 @@ def analyse(root: Path, table_json: Path = Path("assets/seed_study/table.json"),
            "all_rows": summarise(posterior(emus, ref, meas), meas),
            "rig_rows": summarise(posterior(emus, ref, meas, rows=RIG_ROWS), meas),
            "groups": group_gain(emus, ref, meas), "arching": arching(data),
-           "track_ratios": track_ratios(nodes, meas)}
+           "track_ratios": track_ratios(nodes, meas), "as_run": as_run(nodes, ref, meas, emus)}
     if with_archive:
         try:
             plain = emulators(data)
@@ -556,6 +572,10 @@ def markdown(result: dict) -> str:
         lines.append(f"| {r} | {t['measured'][0]:.2f} ± {t['measured'][1]:.2f} | {z0:+.1f} | "
                      f"{t['best']:.2f} ± {t['best_sigma_pred']:.2f} ({t['z_best']:+.1f}) | "
                      f"{t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f} ({t['z_predictive']:+.1f}) |")
+    lines += ["", "| node | χ² rig (5 rows) | χ² all (7 rows) | z: flow, a, b, c, d, beaker, repose |", "|---|---|---|---|"]
+    for x in result["as_run"]:
+        lines.append(f"| {x['node']} | {x['chi2_rig']:.1f} | {x['chi2_all']:.1f} | "
+                     + ", ".join(f"{x['z'][k]:+.1f}" for k in ROWS if k in x["z"]) + " |")
     rounds = result.get("check", {}).get("rounds", {})
     if rounds:
         lines += ["", "| row | " + " | ".join(f"{n}: run (z), predicted before" for n in rounds) + " |",
