@@ -572,7 +572,8 @@ def markdown(result: dict) -> str:
         lines.append(f"| {r} | {t['measured'][0]:.2f} ± {t['measured'][1]:.2f} | {z0:+.1f} | "
                      f"{t['best']:.2f} ± {t['best_sigma_pred']:.2f} ({t['z_best']:+.1f}) | "
                      f"{t['predictive_mean']:.2f} ± {t['predictive_sd']:.2f} ({t['z_predictive']:+.1f}) |")
-    lines += ["", "| node | χ² rig (5 rows) | χ² all (7 rows) | z: flow, a, b, c, d, beaker, repose |", "|---|---|---|---|"]
+    lines += ["", "| node | χ² rig (5 rows) | χ² all (7 rows) | z: flow, a, b, c, d, beaker, repose |",
+              "|---|---|---|---|"]
     for x in result["as_run"]:
         lines.append(f"| {x['node']} | {x['chi2_rig']:.1f} | {x['chi2_all']:.1f} | "
                      + ", ".join(f"{x['z'][k]:+.1f}" for k in ROWS if k in x["z"]) + " |")
