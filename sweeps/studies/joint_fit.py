@@ -516,6 +516,14 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
     fig.savefig(paths[-1], dpi=120)
     plt.close(fig)
 
+    if "track_ratios" in result:
+        paths.append(_ratio_plot(result, fig_dir / "seed_joint_ratios.png"))
+    return paths
+
+
+def _ratio_plot(result: dict, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     tr = result["track_ratios"]
     fig, ax = plt.subplots(figsize=(5, 4))
     nodes = tr["nodes"]
@@ -534,10 +542,9 @@ def plot(result: dict, fig_dir: Path) -> list[Path]:
     ax.set_ylabel("v_b / v_d (tracks)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    paths.append(fig_dir / "seed_joint_ratios.png")
-    fig.savefig(paths[-1], dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
-    return paths
+    return path
 
 
 def markdown(result: dict) -> str:
