@@ -44,8 +44,25 @@ def lattice_points(g, space, r_max: float, z_top: float, rng) -> np.ndarray:
     return np.stack([x[ok], y[ok], z[ok]], 1)
 
 
+#: capacities are rounded up to a multiple of 2**(bit length - CAPACITY_BITS): at most 1/32 more slots
+CAPACITY_BITS = 6
+
+
+def round_capacity(n: int) -> int:
+    """``n`` slots rounded up to the next of a few sizes (steps of 1/64 to 1/32 of the size).
+
+    The capacity is part of a Simulation's shape (:mod:`taichi_dem.engine`): runs whose estimates differ by a
+    few particles (another outlet width, another seed's lattice) then share one shape, so a warm process
+    reuses its compiled kernels and the offline cache serves the next process. Free slots change no result
+    (``tests/integration/test_exchanger.py``).
+    """
+    n = max(1, int(n))
+    step = 1 << max(0, n.bit_length() - CAPACITY_BITS)
+    return -(-n // step) * step
+
+
 def estimate_capacity(cfg, g, space, headroom: float, rng) -> int:
-    """Slots a run needs: the most particles it holds at once, with a margin.
+    """Slots a run needs: the most particles it holds at once, with a margin, rounded (:func:`round_capacity`).
 
     A lattice fill holds the most either at the start (the lattice up to the top of the side walls) or as a
     settled bed topped up to the rim (at most random close packing, 0.64, of the particle space); 2 % spare. The
@@ -58,10 +75,10 @@ def estimate_capacity(cfg, g, space, headroom: float, rng) -> int:
         z_top = g.height + headroom - 2 * r_max
         n = len(lattice_points(g, space, r_max, z_top, copy.deepcopy(rng)))
         dense = 0.64 * g.free_volume() / (4 / 3 * math.pi * r**3)
-        return int(1.02 * max(n, dense)) + 64
+        return round_capacity(int(1.02 * max(n, dense)) + 64)
     v_p = 4 / 3 * math.pi * r**3
     lattice_vol = g.free_volume() + g.width * g.depth * headroom
-    return int(1.15 * lattice_vol * (math.pi / 6) / v_p / LATTICE_SPACING**3) + 1000
+    return round_capacity(int(1.15 * lattice_vol * (math.pi / 6) / v_p / LATTICE_SPACING**3) + 1000)
 
 
 def capacity_of(cfg) -> int:
