@@ -153,7 +153,8 @@ class NeighborGrid:
 
     # -- kernels -----------------------------------------------------------------------
     @ti.kernel
-    def _bbox(self, n: ti.i32, ser: ti.template()):
+    def _bbox(self, n: ti.i32, ser: ti.template()) -> ti.types.vector(6, ti.f64):
+        """The active particles' box, (lo, hi); lo > hi when there are none."""
         big = 1e30
         self.lo[None] = ti.Vector([big, big, big])
         self.hi[None] = ti.Vector([-big, -big, -big])
@@ -163,6 +164,8 @@ class NeighborGrid:
             if self.state.active[i] == 1:
                 ti.atomic_min(self.lo[None], self.state.pos[i])
                 ti.atomic_max(self.hi[None], self.state.pos[i])
+        lo, hi = ti.cast(self.lo[None], ti.f64), ti.cast(self.hi[None], ti.f64)
+        return ti.Vector([lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]])
 
     @ti.func
     def cell_coord(self, p):
@@ -175,7 +178,21 @@ class NeighborGrid:
         return c[0] + d[0] * (c[1] + d[1] * c[2])
 
     @ti.kernel
-    def _count(self, n: ti.i32, ncell: ti.i32, counts: ti.template(), ser: ti.template()):
+    def _bin(self, n: ti.i32, ncell: ti.i32, lo: ti.types.vector(3, ti.f64), cell: ti.f64,
+             dims: ti.types.vector(3, ti.i32), counts: ti.template(), starts: ti.template(), fill: ti.template(),
+             ser: ti.template()):
+        """Steps 1-2 in one launch (a launch from Python costs more than these loops on a small system): the
+        grid's box corner, cell size and dimensions, then the counting sort of the particles by cell."""
+        self.lo[None] = ti.cast(lo, self.fp)
+        self.cell_size[None] = ti.cast(cell, self.fp)
+        self.dims[None] = dims
+        starts[0] = 0
+        self._count(n, ncell, counts, ser)
+        self._prefix(ncell, counts, starts, fill)
+        self._scatter(n, fill, ser)
+
+    @ti.func
+    def _count(self, n, ncell, counts: ti.template(), ser: ti.template()):
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for c in range(ncell):
@@ -188,24 +205,23 @@ class NeighborGrid:
                 self.cell_of[i] = c
                 ti.atomic_add(counts[c], 1)
 
-    @ti.kernel
-    def _prefix(self, ncell: ti.i32, counts: ti.template(), starts: ti.template(), fill: ti.template()):
+    @ti.func
+    def _prefix(self, ncell, counts: ti.template(), starts: ti.template(), fill: ti.template()):
         ti.loop_config(serialize=True)
         for c in range(ncell):
             starts[c + 1] = starts[c] + counts[c]
             fill[c] = starts[c]
 
-    @ti.kernel
-    def _scan(self, n: ti.i32, lengths: ti.template(), out: ti.template()) -> ti.i32:
-        # out[i] = lengths[0] + … + lengths[i−1]; returns the total
+    @ti.func
+    def _scan(self, n, lengths: ti.template(), out: ti.template()):
+        # out[i] = lengths[0] + … + lengths[i−1]
         out[0] = 0
         ti.loop_config(serialize=True)
         for i in range(n):
             out[i + 1] = out[i] + lengths[i]
-        return out[n]
 
-    @ti.kernel
-    def _scatter(self, n: ti.i32, fill: ti.template(), ser: ti.template()):
+    @ti.func
+    def _scatter(self, n, fill: ti.template(), ser: ti.template()):
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
@@ -228,12 +244,13 @@ class NeighborGrid:
 
     @ti.kernel
     def _sweep(self, n: ti.i32, cell_start: ti.template(), pool: ti.template(), row_cap: ti.template(),
-               ser: ti.template()):
+               ser: ti.template()) -> ti.types.vector(2, ti.i32):
         """The one pass over the cells: each particle's row (walls within the reach, then every
         j > i with |x_i − x_j| < r_i + r_j + skin, sorted) is gathered in a local array of ``row_cap`` ids
         and copied to ``pool.sweep_keys`` at a place reserved with an atomic cursor (the place does not
         matter: the rows are put in particle order by :meth:`_expand`). Rows longer than row_cap, or a
-        pool too small for all, are only counted; the host then grows and sweeps again."""
+        pool too small for all, are only counted; the host then grows and sweeps again. Returns (the
+        longest row, if longer than row_cap, else 0; the entries of all rows)."""
         self.cursor[None] = 0
         self.needed[None] = 0
         if ti.static(ser):
@@ -289,15 +306,25 @@ class NeighborGrid:
                         for a in range(c):
                             pool.sweep_keys[at + a] = buf[a]
             self.row_len[i] = c
+        return ti.Vector([self.needed[None], self.cursor[None]])
 
     @ti.kernel
-    def _compact(self, n: ti.i32, rows: ti.i32, src: ti.template(), dst: ti.template()) -> ti.i32:
+    def _finish(self, n: ti.i32, rows: ti.i32, src: ti.template(), dst: ti.template(), ser: ti.template()):
+        """Steps 4-5 and the build's positions in one launch: the histories carried, the CSR offsets, the
+        new rows with their histories, and every particle's position at this build."""
+        self._compact(n, rows, src, dst)
+        self._scan(n, self.row_len, dst.start)
+        self._expand(n, dst)
+        self._commit(n, ser)
+
+    @ti.func
+    def _compact(self, n, rows, src: ti.template(), dst: ti.template()):
         """The histories to carry, from ``src``'s rows (particles below ``rows`` have one) to the front of
-        ``dst`` in row order (``kept_start`` their row offsets); returns their count. Kept: a nonzero spring,
-        owner and partner alive and not added since the last build, and the partner in the owner's new row
-        (the sweep's, in ``dst.sweep_keys``). Serial and forward, so that ``dst`` may be ``src``: entry p
-        moves to a place <= p. (A particle not added since the last build is below ``rows``; the bound keeps
-        a reset grid from reading the rows its pool held for an earlier Simulation.)"""
+        ``dst`` in row order (``kept_start`` their row offsets, their count in ``kept_start[n]``). Kept: a
+        nonzero spring, owner and partner alive and not added since the last build, and the partner in the
+        owner's new row (the sweep's, in ``dst.sweep_keys``). Serial and forward, so that ``dst`` may be
+        ``src``: entry p moves to a place <= p. (A particle not added since the last build is below ``rows``;
+        the bound keeps a reset grid from reading the rows its pool held for an earlier Simulation.)"""
         h = 0
         ti.loop_config(serialize=True)
         for i in range(n):
@@ -325,10 +352,9 @@ class NeighborGrid:
                         dst.mr[h] = m
                         h += 1
         self.kept_start[n] = h
-        return h
 
-    @ti.kernel
-    def _expand(self, n: ti.i32, dst: ti.template()):
+    @ti.func
+    def _expand(self, n, dst: ti.template()):
         """Write the new rows (keys from ``dst.sweep_keys``) at their CSR offsets, with the compacted
         histories merged in by key. Serial, last row first and each row from its end: the write
         to entry p comes after every read of a history at p or beyond (a row's histories are a
@@ -356,8 +382,8 @@ class NeighborGrid:
                 dst.mr[p] = m
                 p -= 1
 
-    @ti.kernel
-    def _commit(self, n: ti.i32, ser: ti.template()):
+    @ti.func
+    def _commit(self, n, ser: ti.template()):
         if ti.static(ser):
             ti.loop_config(serialize=True)
         for i in range(n):
@@ -376,8 +402,8 @@ class NeighborGrid:
             self.wall_lo.from_numpy(lo.astype(dtype))
             self.wall_hi.from_numpy(hi.astype(dtype))
             self._box_margin = margin
-        self._bbox(n, self.serial)
-        lo, hi = self.lo[None].to_numpy(), self.hi[None].to_numpy()
+        box = np.asarray(self._bbox(n, self.serial), dtype=np.float64)
+        lo, hi = box[:3], box[3:]
         if not np.all(np.isfinite(lo)) or np.any(lo > hi):  # no active particle
             lo, hi = np.zeros(3), np.zeros(3)
         cell = 2.0 * r_max + self.skin
@@ -392,17 +418,11 @@ class NeighborGrid:
         ncell = int(np.prod(dims))
         if ncell > self.n_cell_cap:
             self._alloc_cells(max(ncell, int(1.5 * self.n_cell_cap)))
-        self.lo[None] = lo
-        self.cell_size[None] = cell
-        self.dims[None] = dims.astype(np.int32)
-        self.cell_start[0] = 0
-        self._count(n, ncell, self.cell_count, self.serial)
-        self._prefix(ncell, self.cell_count, self.cell_start, self.cell_fill)
-        self._scatter(n, self.cell_fill, self.serial)
+        self._bin(n, ncell, lo, float(cell), dims.astype(np.int32), self.cell_count, self.cell_start,
+                  self.cell_fill, self.serial)
         old = self.pool
         while True:
-            self._sweep(n, self.cell_start, self.pool, self.row_cap, self.serial)
-            need, total = int(self.needed[None]), int(self.cursor[None])
+            need, total = (int(v) for v in self._sweep(n, self.cell_start, self.pool, self.row_cap, self.serial))
             if need <= self.row_cap and total <= self.pool.cap:
                 break
             if need > self.row_cap:  # a longer row than the local array holds: recompile, larger
@@ -412,12 +432,9 @@ class NeighborGrid:
                     self.pool.destroy()
                 self.pool = Pool(self.state.capacity, _grow(total, self.quantum), self.fp)
                 self.grows += 1
-        self._compact(n, self.rows, old, self.pool)
+        self._finish(n, self.rows, old, self.pool, self.serial)
         if old is not self.pool:
             old.destroy()
-        self._scan(n, self.row_len, self.pool.start)
-        self._expand(n, self.pool)
-        self._commit(n, self.serial)
         self.builds += 1
         self.rows = n
 

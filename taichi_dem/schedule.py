@@ -126,6 +126,11 @@ class Barrier:
         return now_max, next_max, count
 
 
+#: what a launch returns, one vector read back instead of a field read per flag (each a launch of its own
+#: from Python): (steps done, lists due for a rebuild, a particle moved past skin/2, the workers stuck)
+OUTCOME = ("steps", "rebuild_due", "moved_too_far", "stuck")
+
+
 @ti.data_oriented
 class Schedule:
     """The launches of one execution mode, and the chunks they split the particles into.
@@ -159,18 +164,19 @@ class Schedule:
     # ------------------------------------------------------------------ kernels
     @ti.kernel
     def launch_parallel(self, n: ti.i32, pool: ti.template(), dt: float, t_end: ti.f64, trigger: float,
-                        half_skin: float, forces_only: ti.i32):
+                        half_skin: float, forces_only: ti.i32) -> ti.types.vector(4, ti.i32):
         # one step, each phase a parallel loop (three launches inside one kernel call); t_end: the
-        # clock at the end of the step, stamped on discharged particles
+        # clock at the end of the step, stamped on discharged particles. Returns OUTCOME.
         self.step.rebuild_due[None] = 0
         self.step.moved_too_far[None] = 0
         self.step.phases(n, pool, dt, t_end, trigger, half_skin, forces_only, ONE_LAUNCH, 0, 1, self.barrier, 0)
+        return ti.Vector([1, self.step.rebuild_due[None], self.step.moved_too_far[None], 0])
 
     @ti.kernel
     def launch_serial(self, n: ti.i32, pool: ti.template(), dt: float, t_start: ti.f64, nsteps: ti.i32,
-                      trigger: float, half_skin: float, forces_only: ti.i32) -> ti.i32:
+                      trigger: float, half_skin: float, forces_only: ti.i32) -> ti.types.vector(4, ti.i32):
         # many whole steps in one single-threaded launch, until one is due to rebuild its lists;
-        # forces_only=1: one force evaluation of the current state. Returns the steps done.
+        # forces_only=1: one force evaluation of the current state. Returns OUTCOME.
         s = 0
         go = True
         while go and (s < nsteps or forces_only == 1):
@@ -182,14 +188,14 @@ class Schedule:
             s += 1
             if due == 1 or forces_only == 1:
                 go = False
-        return s
+        return ti.Vector([s, self.step.rebuild_due[None], self.step.moved_too_far[None], 0])
 
     @ti.kernel
     def launch_threads(self, n: ti.i32, pool: ti.template(), dt: float, t_start: ti.f64, nsteps: ti.i32,
-                       trigger: float, half_skin: float, workers: ti.template()) -> ti.i32:
+                       trigger: float, half_skin: float, workers: ti.template()) -> ti.types.vector(4, ti.i32):
         # many whole steps in one launch on persistent workers (iterations THREAD_STRIDE apart of one
         # parallel loop), until one is due to rebuild its lists: every worker decides from the same
-        # maxima. Returns the steps done; ``barrier.stuck`` says whether the workers stopped meeting.
+        # maxima. Returns OUTCOME; its last entry says whether the workers stopped meeting.
         self.barrier.arrivals[None] = 0
         self.barrier.stuck[None] = 0
         self.steps_done[None] = 0
@@ -212,7 +218,8 @@ class Schedule:
                     self.step.rebuild_due[None] = due
                     self.step.moved_too_far[None] = far
                     self.steps_done[None] = s
-        return self.steps_done[None]
+        return ti.Vector([self.steps_done[None], self.step.rebuild_due[None], self.step.moved_too_far[None],
+                          self.barrier.stuck[None]])
 
     @ti.kernel
     def _row_work(self, n: ti.i32, pool: ti.template(), work: ti.template()):
@@ -228,15 +235,15 @@ class Schedule:
         """Up to ``nsteps`` steps from ``time`` without a rebuild: (steps done, rebuild due, moved too far)."""
         n = self.particles.high
         if self.execution == "serial":
-            done = int(self.launch_serial(n, pool, dt, time, nsteps, trigger, half_skin, 0))
+            out = self.launch_serial(n, pool, dt, time, nsteps, trigger, half_skin, 0)
         elif self.execution == "threads":
-            done = int(self.launch_threads(n, pool, dt, time, nsteps, trigger, half_skin, self.workers))
-            if self.barrier.stuck[None] != 0:
-                return -1, False, False
+            out = self.launch_threads(n, pool, dt, time, nsteps, trigger, half_skin, self.workers)
         else:
-            self.launch_parallel(n, pool, dt, time + dt, trigger, half_skin, 0)
-            done = 1
-        return done, bool(self.step.rebuild_due[None]), bool(self.step.moved_too_far[None])
+            out = self.launch_parallel(n, pool, dt, time + dt, trigger, half_skin, 0)
+        done, due, far, stuck = (int(v) for v in out)
+        if stuck != 0:
+            return -1, False, False
+        return done, bool(due), bool(far)
 
     def evaluate_forces(self, pool, dt: float, time: float) -> None:
         """Forces of the current state with zero history increment (before the first step)."""
