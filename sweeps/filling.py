@@ -44,12 +44,12 @@ def lattice_points(g, space, r_max: float, z_top: float, rng) -> np.ndarray:
     return np.stack([x[ok], y[ok], z[ok]], 1)
 
 
-#: capacities are rounded up to a multiple of 2**(bit length - CAPACITY_BITS): at most 1/32 more slots
-CAPACITY_BITS = 6
+#: capacities are rounded up to a multiple of 2**(bit length - CAPACITY_BITS): at most 1/64 more slots
+CAPACITY_BITS = 7
 
 
 def round_capacity(n: int) -> int:
-    """``n`` slots rounded up to the next of a few sizes (steps of 1/64 to 1/32 of the size).
+    """``n`` slots rounded up to the next of a few sizes (steps of 1/128 to 1/64 of the size).
 
     The capacity is part of a Simulation's shape (:mod:`taichi_dem.engine`): runs whose estimates differ by a
     few particles (another outlet width, another seed's lattice) then share one shape, so a warm process

@@ -6,12 +6,12 @@ from sweeps.config import load_config
 from sweeps.filling import capacity_of, round_capacity
 
 
-def test_rounded_capacity_holds_the_estimate_with_at_most_a_32nd_spare():
+def test_rounded_capacity_holds_the_estimate_with_at_most_a_64th_spare():
     n = np.arange(1, 200_001)
     r = np.array([round_capacity(int(k)) for k in n])
-    assert np.all(r >= n) and np.all(r <= n + np.maximum(1, n // 32))
+    assert np.all(r >= n) and np.all(r <= n + np.maximum(1, n // 64))
     assert np.all(np.diff(r) >= 0)  # more particles never get fewer slots
-    assert len(np.unique(r[1000:])) < len(n[1000:]) / 30  # a few sizes, not one per count
+    assert len(np.unique(r[1000:])) < len(n[1000:]) / 60  # a few sizes, not one per count
     assert all(round_capacity(round_capacity(int(k))) == round_capacity(int(k)) for k in n[::997])
 
 
