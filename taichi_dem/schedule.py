@@ -240,10 +240,10 @@ class Schedule:
             out = self.launch_threads(n, pool, dt, time, nsteps, trigger, half_skin, self.workers)
         else:
             out = self.launch_parallel(n, pool, dt, time + dt, trigger, half_skin, 0)
-        done, due, far, stuck = (int(v) for v in out)
-        if stuck != 0:
+        o = dict(zip(OUTCOME, (int(v) for v in out), strict=True))
+        if o["stuck"] != 0:
             return -1, False, False
-        return done, bool(due), bool(far)
+        return o["steps"], bool(o["rebuild_due"]), bool(o["moved_too_far"])
 
     def evaluate_forces(self, pool, dt: float, time: float) -> None:
         """Forces of the current state with zero history increment (before the first step)."""
