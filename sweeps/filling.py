@@ -52,9 +52,9 @@ def round_capacity(n: int) -> int:
     """``n`` slots rounded up to the next of a few sizes (steps of 1/128 to 1/64 of the size).
 
     The capacity is part of a Simulation's shape (:mod:`taichi_dem.engine`): runs whose estimates differ by a
-    few particles (another outlet width, another seed's lattice) then share one shape, so a warm process
-    reuses its compiled kernels and the offline cache serves the next process. Free slots change no result
-    (``tests/integration/test_exchanger.py``).
+    few particles (another outlet width, as the nodes of a diagnosis design have) then share one shape, so a
+    warm process reuses its compiled kernels and the offline cache serves the next process. Free slots change
+    no result (``tests/integration/test_exchanger.py``).
     """
     n = max(1, int(n))
     step = 1 << max(0, n.bit_length() - CAPACITY_BITS)
