@@ -5,10 +5,10 @@
 
 On a shared machine the speed drifts by ±20–30 % within minutes, more than most changes to a kernel gain,
 and runs made in turns see different drifts. Here both trees run ``tdem bench --threads 1`` at once, each
-pinned to its own core (``taskset``), so that a drift of the machine slows both; the cores are swapped every
-round, so that a difference between the two cores cancels over an even number of rounds. Each tree runs
-with its own Taichi offline cache (``DIR/ticache_a``, ``DIR/ticache_b``), and each JSON goes to
-``DIR/{a,b}_<round>.json``.
+pinned to its own core (``taskset``, the first two cores this process may use), so that a drift of the
+machine slows both; the cores are swapped every round, so that a difference between the two cores cancels
+over an even number of rounds. Each tree runs with its own Taichi offline cache (``DIR/ticache_a``,
+``DIR/ticache_b``), and each JSON goes to ``DIR/{a,b}_<round>.json``.
 
 Printed and written to ``DIR/paired.json``: per round, the particle-steps/s of both trees, their ratio
 (b over a) and the contact pass's time (``kernel_ms.contacts_ms``); the median ratio over the rounds.
@@ -65,18 +65,19 @@ def main(argv=None) -> dict:
     a = ap.parse_args(argv)
     if a.rounds < 1 or a.steps < 1:
         raise SystemExit(f"--rounds and --steps must be >= 1, got {a.rounds} and {a.steps}")
-    if shutil.which("taskset") is None:
-        raise SystemExit("taskset not found (package util-linux): it pins each tree to its own core")
-    if len(os.sched_getaffinity(0)) < 2:
-        raise SystemExit("two usable cores are needed: the trees run at the same time, one core each")
     trees = {"a": a.tree_a.resolve(), "b": a.tree_b.resolve()}
     for side, tree in trees.items():
         if not (tree / "taichi_dem").is_dir():
             raise SystemExit(f"tree_{side} = {tree}: not a checkout of tdem (no taichi_dem/ in it)")
+    if shutil.which("taskset") is None:
+        raise SystemExit("taskset not found (package util-linux): it pins each tree to its own core")
+    if len(os.sched_getaffinity(0)) < 2:
+        raise SystemExit("two usable cores are needed: the trees run at the same time, one core each")
     a.out.mkdir(parents=True, exist_ok=True)
+    c0, c1 = sorted(os.sched_getaffinity(0))[:2]
     rows = []
     for k in range(1, a.rounds + 1):
-        cores = {"a": 0, "b": 1} if k % 2 else {"a": 1, "b": 0}
+        cores = {"a": c0, "b": c1} if k % 2 else {"a": c1, "b": c0}
         row = run_round(trees, cores, a.case, a.steps, a.out, k)
         rows.append(row)
         speed = {side: row[side]["particle_steps_per_s"] / 1e6 for side in "ab"}
