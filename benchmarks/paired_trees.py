@@ -41,10 +41,11 @@ def run_round(trees: dict[str, Path], cores: dict[str, int], case: str, steps: i
         procs[side] = (subprocess.Popen(["taskset", "-c", str(cores[side])]
                                         + bench_command(case, steps, out / f"{side}_{k}.json"),
                                         cwd=tree, env=env, stdout=log, stderr=subprocess.STDOUT), log)
-    row = {"round": k, "cores": cores}
-    for side, (proc, log) in procs.items():
+    for proc, log in procs.values():
         proc.wait()
         log.close()
+    row = {"round": k, "cores": cores}
+    for side, (proc, _) in procs.items():
         if proc.returncode != 0:
             raise SystemExit(f"tree {side} ({trees[side]}): tdem bench failed, see {out / f'{side}_{k}.log'}")
         r = json.loads((out / f"{side}_{k}.json").read_text())
