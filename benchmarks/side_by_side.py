@@ -125,6 +125,14 @@ def _run(cmd: list[str], cwd: Path, log: Path, timeout: float) -> tuple[int, flo
     return rc, time.perf_counter() - t0
 
 
+def repo_relative(path: Path) -> str:
+    """``path`` relative to the repository when inside it (results name no machine's folders), else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(HERE.parent))
+    except ValueError:
+        return str(path)
+
+
 def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_settle: bool,
                  warmup_steps: int = 0) -> dict:
     """Settle once, then the discharge at each rank count; speed and flow over the steps after
@@ -132,7 +140,7 @@ def run_liggghts(deck_dir: Path, ranks_list: list[int], timeout: float, reuse_se
     meta = json.loads((deck_dir / "deck.json").read_text())
     settle_key = {k: meta[k] for k in ("preset", "seed", "fill_steps", "lattice_particles", "dt_s", "processors")}
     stamp = deck_dir / "settled.json"
-    out: dict = {"deck": str(deck_dir), "processors": meta["processors"], "dt_s": meta["dt_s"], "runs": []}
+    out: dict = {"deck": repo_relative(deck_dir), "processors": meta["processors"], "dt_s": meta["dt_s"], "runs": []}
     have = (reuse_settle and (deck_dir / "settled.restart").exists() and stamp.exists()
             and json.loads(stamp.read_text()) == settle_key)
     if have:
