@@ -15,19 +15,20 @@ from benchmarks import paired_trees
 
 TWO_CORES = shutil.which("taskset") is not None and len(os.sched_getaffinity(0)) >= 2
 
-#: the stand-in for `tdem bench`: the speed is read from the tree's file `speed`, the core from the affinity
+#: the stand-in for `tdem bench`: the speed of round k is the k-th number in the tree's file `speed` (the round
+#: is in the JSON's name, `<side>_<k>.json`), the core is read from the affinity
 STAND_IN = (
     "import json, os, sys; from pathlib import Path; out = Path(sys.argv[1]);"
-    "speed = float(Path('speed').read_text());"
+    "speed = float(Path('speed').read_text().split()[int(out.stem.split('_')[1]) - 1]);"
     "out.write_text(json.dumps({'particle_steps_per_s': speed, 'particles': 10, 'compile_warmup_s': 0.0,"
     "'kernel_ms': {'contacts_ms': 1.0}, 'core': sorted(os.sched_getaffinity(0))}))"
 )
 
 
-def _tree(tmp_path, name, speed):
+def _tree(tmp_path, name, *speeds):
     tree = tmp_path / name
     (tree / "taichi_dem").mkdir(parents=True)
-    (tree / "speed").write_text(str(speed))
+    (tree / "speed").write_text(" ".join(map(str, speeds)))
     return tree
 
 
@@ -35,11 +36,11 @@ def _tree(tmp_path, name, speed):
 def test_rounds_swap_cores_and_report_the_median_ratio(tmp_path, monkeypatch):
     monkeypatch.setattr(paired_trees, "bench_command", lambda case, steps, out: [sys.executable, "-c", STAND_IN,
                                                                                    str(out)])
-    a, b = _tree(tmp_path, "a", 4.0e6), _tree(tmp_path, "b", 5.0e6)
+    a, b = _tree(tmp_path, "a", 4.0e6, 4.0e6, 4.0e6), _tree(tmp_path, "b", 5.0e6, 6.0e6, 4.5e6)
     out = tmp_path / "out"
     res = paired_trees.main([str(a), str(b), "--rounds", "3", "--out", str(out)])
-    assert [r["ratio_b_over_a"] for r in res["rounds"]] == pytest.approx([1.25] * 3)
-    assert res["median_ratio_b_over_a"] == pytest.approx(1.25)
+    assert [r["ratio_b_over_a"] for r in res["rounds"]] == pytest.approx([1.25, 1.5, 1.125])
+    assert res["median_ratio_b_over_a"] == pytest.approx(1.25)  # the median, not the mean (1.29)
     c0, c1 = sorted(os.sched_getaffinity(0))[:2]
     cores = [json.loads((out / f"a_{k}.json").read_text())["core"] for k in (1, 2, 3)]
     assert cores == [[c0], [c1], [c0]]  # a's core alternates; b took the other
