@@ -25,8 +25,9 @@ GeomOpt = Annotated[str | None, typer.Option("--geometry", "-g", help="Geometry 
 DurOpt = Annotated[float | None, typer.Option("--duration", help="Discharge time to simulate [s].")]
 SettleOpt = Annotated[float | None, typer.Option("--settle", help="Fill/settle time before opening [s].")]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
-JobsOpt = Annotated[int, typer.Option("--jobs", "-j", min=1, help="Runs side by side in a local process pool, "
-                                      "each on its share of the cores.")]
+JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", min=1, help="Runs side by side in a local process pool, "
+                                             "each on its share of the cores (default: one per core, at most one "
+                                             "per run; 1 on a GPU; --jobs 1: one after the other here).")]
 SchedOpt = Annotated[str | None, typer.Option("--scheduler", help="Address of a Dask distributed scheduler "
                                               "(tcp://host:8786): one run per task on its workers.")]
 StoreOpt = Annotated[Path | None, typer.Option("--store", help="Run store folder (default: the user's cache, "
@@ -207,8 +208,8 @@ def _floats(text: str, what: str) -> list[float]:
     return vals
 
 
-def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None = None, store: Path | None = None,
-           no_store: bool = False, steady_heat: dict | None = None):
+def _sweep(cases, out: Path, quiet: bool, jobs: int | None = None, scheduler: str | None = None,
+           store: Path | None = None, no_store: bool = False, steady_heat: dict | None = None):
     from sweeps.design import run_cases
     from sweeps.executors import make_executor
     from sweeps.heat_steady.sweep_steady import steady_text
@@ -217,7 +218,8 @@ def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None =
     run_store = _run_store(store, no_store)
     try:
         rows = run_cases(cases, out, progress=not quiet, log=typer.echo,
-                         executor=make_executor(jobs, scheduler), store=run_store, steady_heat=steady_heat)
+                         executor=make_executor(jobs, scheduler, runs=len(cases), arch=_arch_of(cases)),
+                         store=run_store, steady_heat=steady_heat)
     except ValueError as e:  # an unreachable scheduler
         _fail(str(e))
     except KeyboardInterrupt:
@@ -230,11 +232,16 @@ def _sweep(cases, out: Path, quiet: bool, jobs: int = 1, scheduler: str | None =
     return rows
 
 
+def _arch_of(cases) -> str:
+    """The backend of a sweep's cases: ``cpu`` unless one of them runs elsewhere."""
+    return next((c.cfg.run.arch for c in cases if c.cfg.run.arch != "cpu"), "cpu")
+
+
 @sweep_app.command("outlet")
 def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet widths in mm, e.g. 6,8.8,12,16")],
                  config: ConfigOpt = None, geometry: GeomOpt = None, duration: DurOpt = None,
                  settle: SettleOpt = None, out: OutOpt = None, arch: ArchOpt = None, seed: SeedOpt = None,
-                 quiet: QuietOpt = False, jobs: JobsOpt = 1, scheduler: SchedOpt = None, store: StoreOpt = None,
+                 quiet: QuietOpt = False, jobs: JobsOpt = None, scheduler: SchedOpt = None, store: StoreOpt = None,
                  no_store: NoStoreOpt = False):
     """Outlet-width sweep, with a Beverloo slot-law fit of the flowing widths."""
     from sweeps.design import beverloo_report, outlet_cases
@@ -265,7 +272,7 @@ def sweep_outlet(widths: Annotated[str, typer.Option("--widths", help="Outlet wi
 @sweep_app.command("tubes")
 def sweep_tubes(arrangement: Annotated[str, typer.Option("--arrangement", help="Geometry presets, e.g. seed,inline")],
                 config: ConfigOpt = None, duration: DurOpt = None, settle: SettleOpt = None, out: OutOpt = None,
-                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False, jobs: JobsOpt = 1,
+                arch: ArchOpt = None, seed: SeedOpt = None, quiet: QuietOpt = False, jobs: JobsOpt = None,
                 scheduler: SchedOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False,
                 steady_heat: Annotated[bool, typer.Option(
                     "--steady-heat", help="Also record each case's section field and solve the heat duty at steady "
@@ -587,7 +594,7 @@ def diagnose(ctx: typer.Context,
                  "--self-test", help="Run `tdem selftest` (same options; --size small by default)")] = False,
              controls: ControlsOpt = 2, reference_design_points: RefOpt = None, strength: StrengthOpt = None,
              candidates: CandOpt = None, store: StoreOpt = None, no_store: NoStoreOpt = False, arch: ArchOpt = None,
-             jobs: JobsOpt = 1, scheduler: SchedOpt = None):
+             jobs: JobsOpt = None, scheduler: SchedOpt = None):
     """What the model gets wrong, which candidate extension explains it (or that it is ambiguous), and the gain."""
     if self_test:
         unused = _given(ctx, _DATA_ONLY)
@@ -606,17 +613,18 @@ def diagnose(ctx: typer.Context,
         if value is not None and not (value > 0 if option != "--margin-baseline" else value >= 0):
             _fail(f"{option} must be {'>= 0' if option == '--margin-baseline' else '> 0'}, got {value:g}")
     method = _diagnosis_method(surface, decision, baseline_floor, discrepancy)
-    from sweeps.executors import make_executor
+    from sweeps.executors import Serial, make_executor
     from sweeps.studies.commands import cmd_diagnose
 
     names = _candidate_names(candidates)
     out = out or _default_out("diagnose")
+    executor = make_executor(jobs, scheduler, arch=arch)
     _data_command(cmd_diagnose, out, data=data, model=model, size=size or "full",
                   seed=seed or 0, observables=_names(observables), candidates=names, cache=cache, replicates=replicates,
                   design_points=design_points, margin=margin, pairs=pairs, data_realisations=data_realisations,
                   margin_baseline=margin_baseline, chi2_bound=chi2_bound, nu=nu, method=method,
                   store=_run_store(store, no_store), arch=arch, log=_note,
-                  executor=None if jobs == 1 and scheduler is None else make_executor(jobs, scheduler))
+                  executor=None if isinstance(executor, Serial) else executor)
     _plot("plot_diagnosis", out)
 
 

@@ -308,10 +308,30 @@ def _dask_call(job: Job) -> Outcome:
     return call(job, threads)
 
 
-def make_executor(jobs: int = 1, scheduler: str | None = None, retries: int = DEFAULT_RETRIES) -> Executor:
-    """The executor of the ``--jobs`` / ``--scheduler`` options (``--scheduler`` wins)."""
+def default_jobs(runs: int | None = None, arch: str | None = None) -> int:
+    """Worker processes when ``--jobs`` is not given: one per CPU thread this process may use
+    (:func:`taichi_dem.runtime.cpu_threads`: its cores, or its share of them in a pool), at most one per run.
+
+    A sweep's cases and a diagnosis' runs are single-threaded (:func:`sweeps.design.resolve`), so one after the
+    other they would leave every core but one idle; side by side they give the same bits. One on a GPU
+    (``arch`` other than ``cpu``): the runs would share one device.
+    """
+    from taichi_dem import runtime
+
+    if arch not in (None, "cpu"):
+        return 1
+    n = runtime.cpu_threads()
+    return max(1, min(n, runs) if runs is not None else n)
+
+
+def make_executor(jobs: int | None = None, scheduler: str | None = None, retries: int = DEFAULT_RETRIES,
+                  runs: int | None = None, arch: str | None = None) -> Executor:
+    """The executor of the ``--jobs`` / ``--scheduler`` options (``--scheduler`` wins); ``jobs`` None: as many
+    as :func:`default_jobs` gives for ``runs`` runs on ``arch``."""
     if scheduler:
         return Dask(scheduler, retries=retries)
+    if jobs is None:
+        jobs = default_jobs(runs, arch)
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     return Pool(jobs, retries=retries) if jobs > 1 else Serial()

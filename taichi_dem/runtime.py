@@ -117,6 +117,11 @@ def _thread_ids() -> set[int]:
         return set()
 
 
+def cpu_threads() -> int:
+    """CPU threads this process may use: those set by :func:`set_cpu_threads`, else its usable cores."""
+    return _default_threads or usable_cores()
+
+
 def pool_threads() -> int:
     """Threads of Taichi's CPU pool: the ``threads`` given to :func:`ensure`, else all cores."""
     return (_current[2] if _current and _current[2] else None) or _default_threads or os.cpu_count() or 1
