@@ -6,8 +6,9 @@ lies at least one diameter from every particle already in the slab and from ever
 the order given: the classic random sequential addition, whose outcome depends on the order, so the order is
 part of the contract.
 
-Why a k-d tree (:class:`scipy.spatial.cKDTree`): the test against the existing particles does not depend on
-the order, so it runs for all points at once; only the points that pass it go through the sequential loop,
+Why k-d trees (:class:`scipy.spatial.cKDTree`): the test against the existing particles does not depend on
+the order, so it runs for all points at once (the pairs within reach of a tree of the particles and one of the
+points, as one array); only the points that pass it go through the sequential loop,
 which tests each against the points taken before it in cells one diameter wide (never against the existing
 particles, of which a full slab holds thousands). Distances are compared as ``dx² + dy² + dz² < d²`` in
 float64, in that order, whichever way they are found.
@@ -28,13 +29,15 @@ def _overlaps(p: np.ndarray, q: np.ndarray, d2: float) -> np.ndarray:
 
 
 def _clear_of(tree: cKDTree, points: np.ndarray, cand: np.ndarray, diameter: float) -> np.ndarray:
-    """Whether each candidate keeps one diameter from all ``points`` (those in ``tree``)."""
-    near = tree.query_ball_point(cand, diameter * _REACH)
-    counts = np.fromiter(map(len, near), int, len(near))
-    if not counts.any():
+    """Whether each candidate keeps one diameter from all ``points`` (those in ``tree``).
+
+    The pairs within reach come from a second tree, over the candidates, as one array: a top-up tries
+    thousands of candidates, nearly all of them within reach of some particle, and a Python list of
+    neighbours per candidate (``query_ball_point``) cost several times the test itself."""
+    pairs = tree.sparse_distance_matrix(cKDTree(cand), diameter * _REACH, output_type="ndarray")
+    if not len(pairs):
         return np.ones(len(cand), bool)
-    ci = np.repeat(np.arange(len(cand)), counts)
-    pj = np.concatenate([np.asarray(js, int) for js in near if js])
+    pj, ci = pairs["i"], pairs["j"]
     hit = ci[_overlaps(cand[ci], points[pj], diameter * diameter)]
     return np.bincount(hit, minlength=len(cand)) == 0
 
