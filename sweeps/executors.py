@@ -312,9 +312,11 @@ def default_jobs(runs: int | None = None, arch: str | None = None) -> int:
     """Worker processes when ``--jobs`` is not given: one per CPU thread this process may use
     (:func:`taichi_dem.runtime.cpu_threads`: its cores, or its share of them in a pool), at most one per run.
 
-    A sweep's cases and a diagnosis' runs are single-threaded (:func:`sweeps.design.resolve`), so one after the
-    other they would leave every core but one idle; side by side they give the same bits. One on a GPU
-    (``arch`` other than ``cpu``): the runs would share one device.
+    A sweep's cases run single-threaded (:func:`sweeps.design.resolve`), and so do the runs of a ``small``
+    diagnosis: one after the other they would leave every core but one idle, side by side they give the same
+    bits. The runs of a ``full`` one take the cores they are given (``execution = "auto"``): side by side each
+    gets its share, where one after the other each had all of them (the same physics, summed in another order).
+    One on a GPU (``arch`` other than ``cpu``): the runs would share one device.
     """
     from taichi_dem import runtime
 
