@@ -199,14 +199,7 @@ def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0,
     target = length if size == "full" else min(length, 0.1)
     a_free = v_groove_acceleration(theta, 0.0, flange)
     t_cap = 30 * math.sqrt(2 * target / a_free) if a_free > 0 else 10.0
-    chunk = 0.002
-    ts, xs = [0.0], [0.0]
-    while xs[-1] < target and ts[-1] < t_cap:
-        sim.run(duration=chunk)
-        ts.append(sim.time)
-        xs.append(float(sim.particles.pos[0][0]))
-        if ts[-1] > 0.5 and xs[-1] - xs[len(xs) // 2] < 1e-6:  # not rolling
-            break
+    ts, xs = _roll(sim, target, t_cap)
     t, x = np.array(ts), np.array(xs)
     if x[-1] < target:
         values = {"rolling_time": math.inf, "rolling_acceleration": 0.0}
@@ -220,6 +213,42 @@ def run_rolling(model: dict, setup: dict, size: str = "full", seed: int = 0,
             t_roll = math.sqrt(2 * length / a) if a > 0 else math.inf
         values = {"rolling_time": t_roll, "rolling_acceleration": float(a)}
     return _named(setup, values, {"rolling_time": "rolling_time", "rolling_acceleration": "rolling_acceleration"})
+
+
+#: the rolling sphere's x is sampled every this much simulated time [s]
+ROLL_SAMPLE_S = 0.002
+#: samples taken per call of Simulation.run (a call ends with the state checks; the samples come from its
+#: callback, so the samples, and the time at each, are those of one call per sample)
+ROLL_SAMPLES_PER_RUN = 50
+
+
+def _roll(sim, target: float, t_cap: float) -> tuple[list[float], list[float]]:
+    """Times and x of the centre, every :data:`ROLL_SAMPLE_S`, from t = 0 until x reaches ``target``, the time
+    ``t_cap``, or the sphere stops rolling (after 0.5 s, x moved under 1 µm over the second half of the samples).
+
+    One ``run`` call per sample made every sample pay the call and its checks, several times the steps of
+    one sphere: here a call takes :data:`ROLL_SAMPLES_PER_RUN` samples from its callback, and the samples are
+    then read in order against the same stopping rules (those past the stop are dropped). The simulated time
+    depends on the step count alone, so the samples are the same bits as one call per sample."""
+    sim.prepare()  # dt fixed
+    every = max(1, int(round(ROLL_SAMPLE_S / sim.dt)))
+    ts, xs = [0.0], [0.0]
+    taken: list[tuple[float, float]] = []
+
+    def sample(s):
+        taken.append((s.time, float(s.particles.pos[0][0])))
+
+    while xs[-1] < target and ts[-1] < t_cap:
+        taken.clear()
+        sim.run(steps=every * ROLL_SAMPLES_PER_RUN, callback=sample, callback_interval=every)
+        for t, x in taken:
+            if not (xs[-1] < target and ts[-1] < t_cap):
+                return ts, xs
+            ts.append(t)
+            xs.append(x)
+            if ts[-1] > 0.5 and xs[-1] - xs[len(xs) // 2] < 1e-6:  # not rolling
+                return ts, xs
+    return ts, xs
 
 
 # ---------------------------------------------------------------------------------------------- beaker
