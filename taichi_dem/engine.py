@@ -19,12 +19,11 @@ result). The heat-transfer pass (``thermal``) is made anew for each Simulation.
 The pool belongs to the Taichi runtime: :func:`taichi_dem.runtime.reset` (and a re-initialisation) empties it.
 """
 
-from __future__ import annotations
-
 import gc
 import threading
 import weakref
 
+import numpy as np
 import taichi as ti
 
 from taichi_dem import runtime
@@ -47,6 +46,15 @@ def shape_key(precision: str, capacity: int, wall_counts: tuple, n_materials: in
     spin barrier's count; ``chunks`` and ``atomic`` fix the accumulators and the force sums' order."""
     return (precision, int(capacity), tuple(int(c) for c in wall_counts), int(n_materials), contact_model,
             rolling_model, execution, int(workers), int(chunks), bool(atomic))
+
+
+@ti.kernel
+def _write_constants(wall_material: ti.template(), gravity: ti.template(), mats: ti.types.ndarray(),
+                     g: ti.types.ndarray()):
+    # one kernel for both: written from Python, each element would compile an accessor kernel of its own
+    for k in range(wall_material.shape[0]):
+        wall_material[k] = mats[k]
+    gravity[None] = ti.Vector([g[0], g[1], g[2]])
 
 
 class Engine:
@@ -76,9 +84,10 @@ class Engine:
         self.particles.reset()
         self.walls.load(walls, table.index)
         fill_pair_field(self.pair, table)
-        for k in range(self.wall_material.shape[0]):
-            self.wall_material[k] = self.walls.materials[k] if k < self.walls.count else 0
-        self.gravity[None] = [float(g) for g in gravity]
+        mats = np.zeros(self.wall_material.shape[0], np.int32)
+        mats[: self.walls.count] = self.walls.materials
+        g = np.asarray(gravity, np.float32 if self.fp == ti.f32 else np.float64)
+        _write_constants(self.wall_material, self.gravity, mats, g)
         self.step.reset()
         self.schedule.reset()
 

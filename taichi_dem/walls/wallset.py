@@ -26,6 +26,7 @@ class WallSet:
 
     def __init__(self, walls: list, material_index: dict[str, int], fp):
         self.n_planes, self.n_cyl, self.n_slots = kind_counts(walls)
+        self._np_fp = np.float32 if fp == ti.f32 else np.float64
         self.count = self.n_planes + self.n_cyl + self.n_slots
         vec3 = ti.types.vector(3, fp)
 
@@ -60,21 +61,53 @@ class WallSet:
         self.ordered = self.planes + self.cylinders + self.slots
         self.names = [w.name or f"{type(w).__name__.lower()}{k}" for k, w in enumerate(self.ordered)]
         self.materials = [material_index[w.material] for w in self.ordered]
+        # the entries as rows of the fields' precision (rounded by numpy as a write from Python rounds them)
+        # and int32 rows, written by one kernel: an element written from Python compiles an accessor kernel
+        # per field and component, about forty for a set, each paying LLVM once per shape of the arrays on
+        # a machine without a cache
+        pf, pi = np.zeros((max(1, self.n_planes), 14)), np.zeros((max(1, self.n_planes), 1), np.int32)
         for k, w in enumerate(self.planes):
-            p, nn, u, v = w.frame()
-            self.pl_point[k], self.pl_normal[k], self.pl_u[k], self.pl_v[k] = p, nn, u, v
-            self.pl_bounded[k] = int(w.half_size is not None)
-            self.pl_half[k] = w.half_size if w.half_size is not None else (0.0, 0.0)
+            half = w.half_size if w.half_size is not None else (0.0, 0.0)
+            pf[k] = np.concatenate([*(np.asarray(x, float) for x in w.frame()), np.asarray(half, float)])
+            pi[k] = int(w.half_size is not None)
+        cf, ci = np.zeros((max(1, self.n_cyl), 8)), np.zeros((max(1, self.n_cyl), 1), np.int32)
         for k, w in enumerate(self.cylinders):
             a = np.asarray(w.axis, float)
-            self.cy_center[k], self.cy_axis[k] = w.center, a / np.linalg.norm(a)
-            self.cy_radius[k], self.cy_half_len[k] = w.radius, 0.5 * w.length
-            self.cy_inside[k] = int(w.inside)
+            cf[k] = np.concatenate([np.asarray(w.center, float), a / np.linalg.norm(a), [w.radius, 0.5 * w.length]])
+            ci[k] = int(w.inside)
+        sf, si = np.zeros((max(1, self.n_slots), 14)), np.zeros((max(1, self.n_slots), 2), np.int32)
         for k, w in enumerate(self.slots):
-            p, nn, u, v = w.frame()
-            self.sl_point[k], self.sl_normal[k], self.sl_u[k], self.sl_v[k] = p, nn, u, v
-            self.sl_half[k] = (0.5 * w.width, 0.5 * w.length)
-            self.sl_open[k], self.sl_floor[k] = int(w.open), int(w.floor)
+            sf[k] = np.concatenate([*(np.asarray(x, float) for x in w.frame()), [0.5 * w.width, 0.5 * w.length]])
+            si[k] = (int(w.open), int(w.floor))
+        fp = self._np_fp
+        self._write(pf.astype(fp), pi, cf.astype(fp), ci, sf.astype(fp), si)
+
+    @ti.kernel
+    def _write(self, pf: ti.types.ndarray(), pi: ti.types.ndarray(), cf: ti.types.ndarray(),
+               ci: ti.types.ndarray(), sf: ti.types.ndarray(), si: ti.types.ndarray()):
+        # rows: planes point, normal, u, v, half sizes | bounded; cylinders centre, unit axis, radius,
+        # half length | inside; slots point, normal, u, v, half width and length | open, floor
+        for k in range(self.n_planes):
+            self.pl_point[k] = ti.Vector([pf[k, 0], pf[k, 1], pf[k, 2]])
+            self.pl_normal[k] = ti.Vector([pf[k, 3], pf[k, 4], pf[k, 5]])
+            self.pl_u[k] = ti.Vector([pf[k, 6], pf[k, 7], pf[k, 8]])
+            self.pl_v[k] = ti.Vector([pf[k, 9], pf[k, 10], pf[k, 11]])
+            self.pl_half[k] = ti.Vector([pf[k, 12], pf[k, 13]])
+            self.pl_bounded[k] = pi[k, 0]
+        for k in range(self.n_cyl):
+            self.cy_center[k] = ti.Vector([cf[k, 0], cf[k, 1], cf[k, 2]])
+            self.cy_axis[k] = ti.Vector([cf[k, 3], cf[k, 4], cf[k, 5]])
+            self.cy_radius[k] = cf[k, 6]
+            self.cy_half_len[k] = cf[k, 7]
+            self.cy_inside[k] = ci[k, 0]
+        for k in range(self.n_slots):
+            self.sl_point[k] = ti.Vector([sf[k, 0], sf[k, 1], sf[k, 2]])
+            self.sl_normal[k] = ti.Vector([sf[k, 3], sf[k, 4], sf[k, 5]])
+            self.sl_u[k] = ti.Vector([sf[k, 6], sf[k, 7], sf[k, 8]])
+            self.sl_v[k] = ti.Vector([sf[k, 9], sf[k, 10], sf[k, 11]])
+            self.sl_half[k] = ti.Vector([sf[k, 12], sf[k, 13]])
+            self.sl_open[k] = si[k, 0]
+            self.sl_floor[k] = si[k, 1]
 
     def reach_boxes(self, margin: float) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi), one row per wall id: centres outside a wall's box cannot be within
