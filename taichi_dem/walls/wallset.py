@@ -88,24 +88,16 @@ class WallSet:
         # rows: planes point, normal, u, v, half sizes | bounded; cylinders centre, unit axis, radius,
         # half length | inside; slots point, normal, u, v, half width and length | open, floor
         for k in range(self.n_planes):
-            self.pl_point[k] = ti.Vector([pf[k, 0], pf[k, 1], pf[k, 2]])
-            self.pl_normal[k] = ti.Vector([pf[k, 3], pf[k, 4], pf[k, 5]])
-            self.pl_u[k] = ti.Vector([pf[k, 6], pf[k, 7], pf[k, 8]])
-            self.pl_v[k] = ti.Vector([pf[k, 9], pf[k, 10], pf[k, 11]])
-            self.pl_half[k] = ti.Vector([pf[k, 12], pf[k, 13]])
+            _frame_row(pf, k, self.pl_point, self.pl_normal, self.pl_u, self.pl_v, self.pl_half)
             self.pl_bounded[k] = pi[k, 0]
         for k in range(self.n_cyl):
-            self.cy_center[k] = ti.Vector([cf[k, 0], cf[k, 1], cf[k, 2]])
-            self.cy_axis[k] = ti.Vector([cf[k, 3], cf[k, 4], cf[k, 5]])
+            self.cy_center[k] = _row(cf, k, 0, 3)
+            self.cy_axis[k] = _row(cf, k, 3, 3)
             self.cy_radius[k] = cf[k, 6]
             self.cy_half_len[k] = cf[k, 7]
             self.cy_inside[k] = ci[k, 0]
         for k in range(self.n_slots):
-            self.sl_point[k] = ti.Vector([sf[k, 0], sf[k, 1], sf[k, 2]])
-            self.sl_normal[k] = ti.Vector([sf[k, 3], sf[k, 4], sf[k, 5]])
-            self.sl_u[k] = ti.Vector([sf[k, 6], sf[k, 7], sf[k, 8]])
-            self.sl_v[k] = ti.Vector([sf[k, 9], sf[k, 10], sf[k, 11]])
-            self.sl_half[k] = ti.Vector([sf[k, 12], sf[k, 13]])
+            _frame_row(sf, k, self.sl_point, self.sl_normal, self.sl_u, self.sl_v, self.sl_half)
             self.sl_open[k] = si[k, 0]
             self.sl_floor[k] = si[k, 1]
 
@@ -251,3 +243,20 @@ class WallSet:
             if h < -2.0 * r and ti.abs(pu) <= self.sl_half[k][0] + r and ti.abs(pv) <= self.sl_half[k][1] + r:
                 out = 1
         return out
+
+
+@ti.func
+def _row(a: ti.template(), k, first: ti.template(), n: ti.template()):
+    """Columns ``first .. first + n - 1`` of row k of ``a``, as a vector."""
+    return ti.Vector([a[k, first + m] for m in ti.static(range(n))])
+
+
+@ti.func
+def _frame_row(a: ti.template(), k, point: ti.template(), normal: ti.template(), u: ti.template(),
+               v: ti.template(), half: ti.template()):
+    """Entry k of a flat wall kind (planes, slots) from its row: point, normal, u, v, two half sizes."""
+    point[k] = _row(a, k, 0, 3)
+    normal[k] = _row(a, k, 3, 3)
+    u[k] = _row(a, k, 6, 3)
+    v[k] = _row(a, k, 9, 3)
+    half[k] = _row(a, k, 12, 2)
